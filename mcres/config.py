@@ -1,0 +1,264 @@
+"""The run configuration: a YAML file checked against a pydantic schema.
+
+Every problem with a config is raised as :class:`ConfigError`, whose message names the field
+(a dotted path such as ``vehicle.min_loiter_radius``) and the problem; the CLI turns it into
+exit code 2. Units: metres, degrees in the file (converted where used), seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+GRAVITY = 9.80665  # m/s^2
+
+
+class ConfigError(ValueError):
+    """A config or command-line value that mcres cannot use; ``field`` names where it is."""
+
+    def __init__(self, field: str, problem: str):
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{field}: {problem}" if field else problem)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Ring(_Model):
+    """A closed ring given by its vertex coordinates (the last vertex need not repeat the first)."""
+
+    x: list[FiniteFloat]
+    y: list[FiniteFloat]
+
+    @model_validator(mode="after")
+    def _same_length(self) -> "Ring":
+        if len(self.x) != len(self.y):
+            raise ValueError(f"x has {len(self.x)} values but y has {len(self.y)}")
+        if len(self.x) < 3:
+            raise ValueError(f"a polygon needs at least 3 vertices, got {len(self.x)}")
+        return self
+
+    def points(self) -> list[tuple[float, float]]:
+        return list(zip(self.x, self.y))
+
+
+class Area(Ring):
+    """The area to keep covered, metres (x east, y north), minus optional no-deployment holes."""
+
+    holes: list[Ring] = []
+
+
+class Vehicle(_Model):
+    min_loiter_radius: float = Field(gt=0, allow_inf_nan=False, description="r_min, metres")
+    base_altitude: float = Field(80.0, gt=0, allow_inf_nan=False, description="h_1, metres")
+    fov_deg: float = Field(45.0, gt=0, lt=90, allow_inf_nan=False)
+    speed: float = Field(20.0, gt=0, allow_inf_nan=False, description="m/s")
+    max_bank_deg: float = Field(30.0, gt=0, lt=90, allow_inf_nan=False)
+    max_climb_deg: float = Field(15.0, gt=0, le=45, allow_inf_nan=False)
+
+    @property
+    def min_turn_radius(self) -> float:
+        """R = v^2 / (g tan(bank_max)), metres."""
+        return self.speed**2 / (GRAVITY * math.tan(math.radians(self.max_bank_deg)))
+
+    @model_validator(mode="after")
+    def _turn_fits_loiter(self) -> "Vehicle":
+        if self.min_turn_radius > self.min_loiter_radius:
+            raise ValueError(
+                f"minimum turn radius v^2/(g tan(bank)) = {self.min_turn_radius:.1f} m exceeds "
+                f"min_loiter_radius = {self.min_loiter_radius:g} m; lower the speed, raise "
+                "max_bank_deg or raise min_loiter_radius"
+            )
+        return self
+
+
+class Packing(_Model):
+    levels: int = Field(4, ge=1, le=8)
+    leaf_side: Literal["paper", "inscribed"] = "paper"
+    keep: Literal["overlap", "vertex"] = "overlap"
+
+
+class KOfN(_Model):
+    model: Literal["k_of_n"]
+    k: int = Field(ge=0)
+
+
+class Fraction(_Model):
+    model: Literal["fraction"]
+    f: float = Field(ge=0, le=1, allow_inf_nan=False)
+
+
+class IID(_Model):
+    model: Literal["iid"]
+    p: float = Field(ge=0, le=1, allow_inf_nan=False)
+
+
+class Cluster(_Model):
+    model: Literal["cluster"]
+    count: int = Field(ge=1, le=10_000)
+    radius: float = Field(gt=0, allow_inf_nan=False, description="metres")
+    p_inside: float = Field(1.0, ge=0, le=1, allow_inf_nan=False)
+
+
+Failures = Annotated[Union[KOfN, Fraction, IID, Cluster], Field(discriminator="model")]
+
+#: The parameter each failure model accepts in a sweep, by model.
+SWEEPABLE = {
+    "k_of_n": ("k",),
+    "fraction": ("f",),
+    "iid": ("p",),
+    "cluster": ("count", "radius", "p_inside"),
+}
+
+
+class Sweep(_Model):
+    param: str
+    values: list[FiniteFloat] = Field(min_length=1)
+
+
+class Run(_Model):
+    trials: int = Field(10_000, ge=1, le=10**12)
+    seed: int = Field(0, ge=0, lt=2**32)
+    chunk_size: int = Field(4096, ge=1, le=1 << 20)
+
+
+class Config(_Model):
+    name: str = Field("run", pattern=r"^[A-Za-z0-9_.-]+$")
+    area: Area
+    vehicle: Vehicle
+    packing: Packing = Packing()
+    failures: Failures
+    sweep: Sweep | None = None
+    run: Run = Run()
+
+    @field_validator("failures", mode="before")
+    @classmethod
+    def _known_model(cls, value: Any) -> Any:
+        if isinstance(value, dict) and value.get("model") not in SWEEPABLE:
+            known = ", ".join(SWEEPABLE)
+            raise ValueError(f"model must be one of {known}, got {value.get('model')!r}")
+        return value
+
+    @model_validator(mode="after")
+    def _sweep_fits_model(self) -> "Config":
+        if self.sweep is None:
+            return self
+        model = self.failures.model
+        allowed = [f"failures.{p}" for p in SWEEPABLE[model]]
+        if self.sweep.param not in allowed:
+            raise ValueError(
+                f"sweep.param {self.sweep.param!r} is not a parameter of the {model} model "
+                f"(use one of {', '.join(allowed)})"
+            )
+        for value in self.sweep.values:
+            point = {**self.failures.model_dump(), self.sweep.param.split(".", 1)[1]: value}
+            try:
+                type(self.failures).model_validate(point)
+            except ValidationError as err:
+                raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
+        return self
+
+    def failure_points(self) -> list[BaseModel]:
+        """The headline failure setting followed by one setting per sweep value."""
+        points = [self.failures]
+        if self.sweep is not None:
+            name = self.sweep.param.split(".", 1)[1]
+            for value in self.sweep.values:
+                point = {**self.failures.model_dump(), name: value}
+                points.append(type(self.failures).model_validate(point))
+        return points
+
+    def with_run(self, **overrides: Any) -> "Config":
+        """A copy with ``run`` fields replaced (CLI flags win over the file); None is ignored."""
+        fields = {k: v for k, v in overrides.items() if v is not None}
+        if not fields:
+            return self
+        try:
+            run = Run.model_validate({**self.run.model_dump(), **fields})
+        except ValidationError as err:
+            raise _as_config_error(err, prefix="--") from None
+        return self.model_copy(update={"run": run})
+
+
+def _field_path(loc: tuple, prefix: str = "") -> str:
+    # pydantic puts the discriminator's tag into the location (failures.k_of_n.k); drop it.
+    parts = [str(p) for p in loc if str(p) not in SWEEPABLE]
+    path = ".".join(parts)
+    if prefix == "--":
+        return "--" + path.replace("_", "-")
+    return path
+
+
+def _as_config_error(err: ValidationError, prefix: str = "") -> ConfigError:
+    first = err.errors()[0]
+    message = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        message = "unknown key"
+    elif first["type"] == "missing":
+        message = "required key is missing"
+    return ConfigError(_field_path(first["loc"], prefix), message)
+
+
+def _reject_tags(text: str, source: str) -> None:
+    # safe_load already refuses Python objects; explicit tags of any kind are refused too, so a
+    # config means what it looks like.
+    for event in yaml.parse(text):
+        tag = getattr(event, "tag", None)
+        if tag is not None:
+            mark = event.start_mark
+            raise ConfigError(source, f"YAML tags are not allowed ({tag} at line {mark.line + 1})")
+
+
+def parse_config(text: str, name: str = "run", source: str = "config") -> Config:
+    """Validate YAML ``text``; ``name`` is the run name used when the file gives none."""
+    try:
+        _reject_tags(text, source)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or str(err)
+        raise ConfigError(source, f"YAML syntax error{where}: {problem}") from None
+    if data is None:
+        raise ConfigError(source, "the file is empty")
+    if not isinstance(data, dict):
+        raise ConfigError(source, f"expected a mapping of keys, got {type(data).__name__}")
+    data.setdefault("name", name)
+    try:
+        return Config.model_validate(data)
+    except ValidationError as err:
+        raise _as_config_error(err) from None
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a YAML config file; the run name defaults to the file's stem."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(str(path), "no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(str(path), "is a directory, not a config file") from None
+    except OSError as err:
+        raise ConfigError(str(path), f"cannot be read ({err.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(str(path), f"is not UTF-8 text (byte {err.start})") from None
+    return parse_config(text, name=path.stem, source=str(path))

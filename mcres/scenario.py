@@ -1,0 +1,121 @@
+"""One failure scenario through the engine, described for people and for other tools.
+
+The engine returns dense grids (:class:`mcres.recovery.Trace`); this module turns them into
+the per-UAV state and the ordered list of moves of ``mcres scenario --json`` (SPEC 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .config import Config, ConfigError
+from .packing import Packing, build_packing
+from .recovery import Tables, build_tables, recover
+
+
+@dataclass(frozen=True)
+class Move:
+    uav: int
+    kind: str  # promote | lend | lender-promote
+    from_level: int
+    from_cell: tuple[int, int]  # (i, j) at from_level
+    to_level: int
+    to_cell: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The rules' result for one failed set, UAV by UAV."""
+
+    failed: list[int]
+    level: list[int]  # per UAV: final level, 0 if failed
+    cell: list[tuple[int, int] | None]  # per UAV: (i, j) at that level, None if failed
+    moves: list[Move]
+    success: bool
+    coverage: float
+    qoc: float
+    uncovered: list[int]  # leaf ids
+    levels: dict[int, int]  # active UAVs per level
+
+
+class Planner:
+    """A config with its packing and engine tables, built once; the API's working object."""
+
+    def __init__(self, config: Config):
+        self.config = config
+        self.packing: Packing = build_packing(config)
+        self.tables: Tables = build_tables(self.packing)
+
+    @cached_property
+    def _recover(self):
+        return jax.jit(recover)
+
+    def failed_mask(self, failed) -> np.ndarray:
+        n = self.packing.n_leaves
+        ids = [int(u) for u in failed]
+        for u in ids:
+            if not 0 <= u < n:
+                raise ConfigError("--fail", f"UAV id {u} is out of range 0..{n - 1}")
+        if len(set(ids)) != len(ids):
+            raise ConfigError("--fail", "a UAV id is listed twice")
+        mask = np.zeros(n, dtype=bool)
+        mask[ids] = True
+        return mask
+
+    def scenario(self, failed) -> Scenario:
+        """Apply the recovery rules to the UAVs ``failed`` (ids) with the JAX engine."""
+        mask = self.failed_mask(failed)
+        outcome, trace = jax.device_get(self._recover(self.tables, jnp.asarray(mask)))
+        return _describe(self.packing, self.tables, mask, outcome, trace)
+
+
+def _describe(packing: Packing, tables: Tables, mask, outcome, trace) -> Scenario:
+    L, n = packing.levels, packing.n_leaves
+    leaf_ij = [tuple(int(v) for v in ij) for ij in packing.cells[0]]
+    where = {u: (1, leaf_ij[u]) for u in range(n) if not mask[u]}
+    moves: list[Move] = []
+
+    def move(uav: int, kind: str, level: int, cell: tuple[int, int]) -> None:
+        from_level, from_cell = where[uav]
+        moves.append(Move(uav, kind, from_level, from_cell, level, cell))
+        where[uav] = (level, cell)
+
+    for k, level in enumerate(range(2, L + 1)):
+        cols = trace.occupant[level - 1].shape[1]
+        promoted = trace.promoted[k]
+        for j, i in zip(*np.nonzero(promoted >= 0)):  # row-major: the SPEC's cell order
+            move(int(promoted[j, i]), "promote", level, (int(i), int(j)))
+        for s in np.nonzero(trace.lent[k] >= 0)[0]:
+            move(int(trace.lent[k][s]), "lend", level, (int(s % cols), int(s // cols)))
+            if trace.lender_promoted[k][s] >= 0:
+                t = int(trace.lender[k][s])
+                move(int(trace.lender_promoted[k][s]), "lender-promote", level, (t % cols, t // cols))
+
+    level = [0] * n
+    cell: list[tuple[int, int] | None] = [None] * n
+    for lv, grid in enumerate(trace.occupant, start=1):
+        for j, i in zip(*np.nonzero(grid >= 0)):
+            level[int(grid[j, i])] = lv
+            cell[int(grid[j, i])] = (int(i), int(j))
+    for u, (lv, c) in where.items():  # the replayed moves must land where the engine says
+        assert (level[u], cell[u]) == (lv, c), f"trace of UAV {u} is inconsistent"
+
+    leaf_level = outcome.leaf_level
+    uncovered = [u for u, (i, j) in enumerate(leaf_ij) if leaf_level[j, i] == 0]
+    total = tables.total_weight
+    return Scenario(
+        failed=[int(u) for u in np.nonzero(mask)[0]],
+        level=level,
+        cell=cell,
+        moves=moves,
+        success=bool(outcome.success),
+        coverage=int(outcome.covered_weight) / total,
+        qoc=int(outcome.quality_weight) / (total * 2 ** (L - 1)),
+        uncovered=uncovered,
+        levels={lv: int(c) for lv, c in enumerate(outcome.levels, start=1)},
+    )

@@ -1,0 +1,66 @@
+"""The JAX engine against the plain-Python reference, scenario by scenario."""
+
+import random
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mcres import reference
+from mcres.scenario import Planner, _describe
+from mcres.recovery import recover
+
+
+def random_scenarios(n: int, count: int, seed: int) -> list[list[int]]:
+    """From one failure to all of them, plus clustered losses that make orphans."""
+    rng = random.Random(seed)
+    out = []
+    for t in range(count):
+        if t % 3 == 2:  # a run of consecutive ids: a block of neighbouring leaves
+            k = rng.randint(1, max(1, n // 4))
+            start = rng.randrange(n)
+            out.append(sorted({(start + d) % n for d in range(k)}))
+        else:
+            out.append(sorted(rng.sample(range(n), rng.randint(1, n))))
+    return out
+
+
+def engine_scenarios(planner: Planner, scenarios):
+    masks = np.stack([planner.failed_mask(s) for s in scenarios])
+    batched = jax.jit(jax.vmap(lambda m: recover(planner.tables, m)))
+    outcome, trace = jax.device_get(batched(jnp.asarray(masks)))
+    pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
+    return [
+        _describe(planner.packing, planner.tables, masks[t], pick(outcome, t), pick(trace, t))
+        for t in range(len(scenarios))
+    ]
+
+
+@pytest.mark.parametrize("name", ["uh_planner", "campus_planner"])
+def test_engine_matches_reference_on_random_scenarios(name, request):
+    planner = request.getfixturevalue(name)
+    scenarios = random_scenarios(planner.packing.n_leaves, 500, seed=7)
+    for failed, got in zip(scenarios, engine_scenarios(planner, scenarios)):
+        want = reference.recover(planner.packing, failed)
+        assert got.level == want.level, failed
+        assert got.cell == want.cell, failed
+        assert [(m.uav, m.kind, m.from_level, m.from_cell, m.to_level, m.to_cell) for m in got.moves] == [
+            (m.uav, m.kind, m.from_level, m.from_cell, m.to_level, m.to_cell) for m in want.moves
+        ], failed
+        assert got.success == want.success
+        assert got.uncovered == want.uncovered
+        assert got.levels == want.levels
+        assert got.qoc == pytest.approx(want.qoc, abs=1e-6)
+        assert got.coverage == pytest.approx(want.coverage, abs=1e-6)
+
+
+def test_outcome_counts_agree_with_the_trace(uh_planner):
+    scenarios = random_scenarios(uh_planner.packing.n_leaves, 64, seed=3)
+    masks = jnp.asarray(np.stack([uh_planner.failed_mask(s) for s in scenarios]))
+    outcome, _ = jax.vmap(lambda m: recover(uh_planner.tables, m))(masks)
+    for t, described in enumerate(engine_scenarios(uh_planner, scenarios)):
+        kinds = [m.kind for m in described.moves]
+        assert list(outcome.moves[t]) == [kinds.count(k) for k in ("promote", "lend", "lender-promote")]
+        assert int(outcome.n_failed[t]) == len(scenarios[t])
+        assert int(outcome.levels[t].sum()) == uh_planner.packing.n_leaves - len(scenarios[t])
