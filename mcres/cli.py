@@ -1,0 +1,276 @@
+"""The ``mcres`` command line (SPEC 7). Bad input exits 2 with a message, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from .config import ConfigError, load_config
+
+
+def _ids(text: str, field: str) -> list[int]:
+    ids = []
+    for token in (t.strip() for t in text.split(",")):
+        if not token:
+            continue
+        try:
+            ids.append(int(token))
+        except ValueError:
+            raise ConfigError(field, f"{token!r} is not a UAV id (a whole number)") from None
+    return ids
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= value < 2**32:
+        raise argparse.ArgumentTypeError(f"must be in 0..2^32-1, got {value}")
+    return value
+
+
+# --- commands ----------------------------------------------------------------------------
+
+
+def cmd_run(args) -> int:
+    from .run import simulate, write_run
+
+    config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
+                                                chunk_size=args.chunk_size)
+    out = Path(args.out) if args.out else Path("reports") / config.name
+    result = simulate(config, progress=not args.quiet)
+    write_run(result, out, report=not args.no_report)
+    if not args.quiet:
+        _print_table(result)
+        print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
+              f"{result.provenance['wall_s']:.1f} s; results in {out}/")
+    return 0
+
+
+def _print_table(result) -> None:
+    frame = result.frame()
+    params = [c for c in frame.columns if c.startswith("params.") and c != "params.model"]
+    table = frame[params].rename(columns=lambda c: c.removeprefix("params."))
+    table["success"] = frame["success.rate"].map("{:.4f}".format)
+    table["95% CI"] = [f"[{lo:.4f}, {hi:.4f}]" for lo, hi in
+                       zip(frame["success.ci_low"], frame["success.ci_high"])]
+    table["QoC mean"] = frame["qoc.mean"].map("{:.4f}".format)
+    table["coverage"] = frame["coverage_mean"].map("{:.4f}".format)
+    levels = [c for c in frame.columns if c.startswith("levels_mean.")]
+    table["UAVs per level"] = frame[levels].apply(
+        lambda r: " ".join(f"{v:.1f}" for v in r), axis=1)
+    table.index = ["headline"] + [f"sweep {k}" for k in range(1, len(table))]
+    print(table.to_string())
+
+
+def cmd_plan(args) -> int:
+    from .packing import build_packing
+
+    packing = build_packing(load_config(args.config))
+    if args.json:
+        centers = packing.centers(1)
+        doc = {
+            "leaves": [
+                {"id": u, "i": int(i), "j": int(j), "center": [float(x), float(y)],
+                 "side": packing.leaf_side, "weight": float(w)}
+                for u, ((i, j), (x, y), w) in enumerate(zip(packing.cells[0], centers, packing.weights))
+            ],
+            "cells": {str(level): count for level, count in packing.counts().items()},
+            "origin": [packing.origin, packing.origin],
+            "leaf_side": packing.leaf_side,
+        }
+        print(json.dumps(doc))
+    else:
+        counts = ", ".join(f"level {l}: {c}" for l, c in packing.counts().items())
+        print(f"{packing.n_leaves} UAVs; leaf side {packing.leaf_side:g} m; "
+              f"{packing.roots[0]} x {packing.roots[1]} root squares; cells {counts}")
+    return 0
+
+
+def scenario_document(planner, result) -> dict:
+    """The JSON of ``mcres scenario`` (issue 2's contract)."""
+    packing, vehicle = planner.packing, planner.config.vehicle
+
+    def center(level, cell):
+        side = packing.side(level)
+        return [packing.origin + (cell[0] + 0.5) * side, packing.origin + (cell[1] + 0.5) * side]
+
+    leaves = packing.cells[0]
+    uavs = []
+    for u in range(packing.n_leaves):
+        failed = result.level[u] == 0
+        level = 1 if failed else result.level[u]
+        cell = tuple(int(v) for v in leaves[u]) if failed else result.cell[u]
+        uavs.append({
+            "id": u, "status": "failed" if failed else "active", "level": level,
+            "center": center(level, cell),
+            "loiter_radius": vehicle.min_loiter_radius * 2 ** (level - 1),
+            "altitude": vehicle.base_altitude * 2 ** (level - 1),
+        })
+    moves = [{
+        "uav": m.uav, "kind": m.kind, "from_level": m.from_level, "to_level": m.to_level,
+        "from_center": center(m.from_level, m.from_cell), "to_center": center(m.to_level, m.to_cell),
+    } for m in result.moves]
+    return {
+        "failed": result.failed, "success": result.success, "qoc": result.qoc,
+        "coverage": result.coverage,
+        "levels": {str(l): c for l, c in result.levels.items()},
+        "uavs": uavs, "moves": moves, "uncovered": result.uncovered,
+    }
+
+
+def cmd_scenario(args) -> int:
+    from .scenario import Planner
+
+    planner = Planner(load_config(args.config))
+    if args.fail_file:
+        path = Path(args.fail_file)
+        try:
+            lines = path.read_text().splitlines()
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError("--fail-file", f"cannot read {path}: {err}") from None
+        sets = [_ids(line, f"--fail-file line {k}") for k, line in enumerate(lines, 1) if line.strip()]
+    else:
+        sets = [_ids(args.fail or "", "--fail")]
+    docs = [scenario_document(planner, planner.scenario(s)) for s in sets]
+    if args.json:
+        print(json.dumps(docs if args.fail_file else docs[0]))
+    else:
+        for doc in docs:
+            moved = ", ".join(f"{m['uav']} {m['kind']} to level {m['to_level']}" for m in doc["moves"])
+            print(f"failed {doc['failed']}: {'success' if doc['success'] else 'NOT covered'}, "
+                  f"QoC {doc['qoc']:.4f}, levels {doc['levels']}; moves: {moved or 'none'}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import write_report
+
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "summary.json").is_file() or not (run_dir / "accumulators.npz").is_file():
+        raise ConfigError(str(run_dir), "is not a run folder (no summary.json / accumulators.npz)")
+    paths = write_report(run_dir)
+    for path in paths:
+        print(path)
+    return 0
+
+
+def cmd_bench(args) -> int:
+    import jax
+    import jax.numpy as jnp
+
+    from . import reference
+    from .montecarlo import Simulator, sample_failures
+    from .scenario import Planner
+
+    config = load_config(args.config)
+    planner = Planner(config)
+    simulator = Simulator(planner, chunk_size=args.chunk_size)
+    seed, trials = config.run.seed, args.trials
+    key = jax.random.key(seed)
+    t0 = time.perf_counter()
+    jax.block_until_ready(simulator._chunk(key, jnp.int32(0), jnp.int32(trials), simulator.params[0]))
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        simulator.run_point(0, trials, seed)
+        times.append(time.perf_counter() - t0)
+    engine = trials / statistics.median(times)
+
+    masks = sample_failures(simulator, range(args.reference_sample), seed)
+    t0 = time.perf_counter()
+    for mask in masks:
+        reference.recover(planner.packing, mask.nonzero()[0].tolist())
+    ref = len(masks) / (time.perf_counter() - t0)
+    line = {
+        "engine_trials_per_s": round(engine, 1),
+        "reference_trials_per_s": round(ref, 2),
+        "speedup": round(engine / ref, 1),
+        "compile_s": round(compile_s, 3),
+        "leaves": planner.packing.n_leaves,
+        "trials": trials,
+        "repeats": args.repeats,
+        "chunk_size": simulator.chunk_size,
+        "backend": jax.default_backend(),
+    }
+    print(f"engine: {engine:,.0f} trials/s (median of {args.repeats} x {trials:,} trials, "
+          f"chunk {simulator.chunk_size}); reference: {ref:,.1f} trials/s "
+          f"({len(masks)} scenarios); compile {compile_s:.2f} s")
+    print(json.dumps(line))
+    return 0
+
+
+# --- parser ------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mcres", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="simulate a config and write its run folder and report")
+    p.add_argument("config")
+    p.add_argument("--trials", type=_positive, help="trials per point (overrides run.trials)")
+    p.add_argument("--seed", type=_seed, help="overrides run.seed")
+    p.add_argument("--chunk-size", type=_positive, help="trials per engine call")
+    p.add_argument("--out", help="run folder (default reports/<name>/)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and report.pdf")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plan", help="the square packing")
+    p.add_argument("config")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("scenario", help="one failure scenario through the recovery rules")
+    p.add_argument("config")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--fail", help="comma-separated UAV ids, e.g. 3,17,42")
+    group.add_argument("--fail-file", help="one comma-separated scenario per line")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_scenario)
+
+    p = sub.add_parser("report", help="rebuild report.html and report.pdf of a run folder")
+    p.add_argument("run_dir")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("bench", help="engine and reference throughput")
+    p.add_argument("config")
+    p.add_argument("--trials", type=_positive, default=200_000)
+    p.add_argument("--repeats", type=_positive, default=3)
+    p.add_argument("--chunk-size", type=_positive)
+    p.add_argument("--reference-sample", type=_positive, default=200)
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as err:
+        print(f"mcres: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("mcres: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

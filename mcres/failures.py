@@ -1,0 +1,92 @@
+"""Failure models (SPEC 4): pure JAX functions ``(key, tables, params) -> failed mask``.
+
+``params`` holds the model's numbers as traced scalars, so a sweep over them reuses one
+compiled program; only the model itself and the cluster model's largest centre count are
+static.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import shapely
+
+from .config import Cluster, KOfN
+from .packing import Packing
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class FailureTables:
+    """What the failure models need to know about the fleet and the area."""
+
+    centers: jax.Array  # (n, 2) float32 loiter centres relative to the grid origin, metres
+    triangles: jax.Array  # (T, 3, 2) float32 triangulation of the area, same frame
+    cumulative_area: jax.Array  # (T,) float32 running sum of triangle areas, last = 1
+    n: int = field(metadata=dict(static=True))
+
+
+def build_failure_tables(packing: Packing) -> FailureTables:
+    """Leaf centres and an area triangulation (for sampling cluster centres by area)."""
+    pieces = shapely.get_parts(shapely.constrained_delaunay_triangles(packing.area))
+    triangles = np.array([np.asarray(t.exterior.coords)[:3] for t in pieces]) - packing.origin
+    areas = shapely.area(pieces)
+    return FailureTables(
+        centers=jnp.asarray((packing.centers(1) - packing.origin).astype(np.float32)),
+        triangles=jnp.asarray(triangles.astype(np.float32)),
+        cumulative_area=jnp.asarray((np.cumsum(areas) / areas.sum()).astype(np.float32)),
+        n=packing.n_leaves,
+    )
+
+
+def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
+    """Exactly ``k`` distinct UAVs, uniformly: the first ``k`` of a random permutation."""
+    order = jax.random.permutation(key, tables.n)
+    return jnp.zeros(tables.n, bool).at[order].set(jnp.arange(tables.n) < params["k"])
+
+
+def iid(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
+    """Every UAV fails on its own with probability ``p``."""
+    return jax.random.uniform(key, (tables.n,)) < params["p"]
+
+
+def cluster_points(key: jax.Array, tables: FailureTables, size: int) -> jax.Array:
+    """``size`` points uniform over the area (by area): a triangle by area, then a point in it."""
+    pick, inside = jax.random.split(key)
+    which = jnp.searchsorted(tables.cumulative_area, jax.random.uniform(pick, (size,)))
+    tri = tables.triangles[jnp.minimum(which, tables.triangles.shape[0] - 1)]
+    u, v = jax.random.uniform(inside, (2, size, 1))
+    flip = u + v > 1  # reflect into the triangle instead of rejecting
+    u, v = jnp.where(flip, 1 - u, u), jnp.where(flip, 1 - v, v)
+    return tri[:, 0] + u * (tri[:, 1] - tri[:, 0]) + v * (tri[:, 2] - tri[:, 0])
+
+
+def cluster(key: jax.Array, tables: FailureTables, params: dict, max_count: int) -> jax.Array:
+    """Blasts: ``count`` centres over the area; UAVs within ``radius`` fail with ``p_inside``."""
+    where, fate = jax.random.split(key)
+    centres = cluster_points(where, tables, max_count)
+    d2 = ((tables.centers[:, None, :] - centres[None, :, :]) ** 2).sum(-1)
+    live = jnp.arange(max_count) < params["count"]
+    hit = ((d2 <= params["radius"] ** 2) & live).any(axis=1)
+    return hit & (jax.random.uniform(fate, (tables.n,)) < params["p_inside"])
+
+
+def sampler(points: list, n: int) -> tuple[Callable, list[dict]]:
+    """The failure function for a list of settings of one model, and each setting's params."""
+    model = points[0].model
+    if model in ("k_of_n", "fraction"):
+        ks = [p.k if isinstance(p, KOfN) else round(p.f * n) for p in points]
+        return k_of_n, [{"k": jnp.int32(k)} for k in ks]
+    if model == "iid":
+        return iid, [{"p": jnp.float32(p.p)} for p in points]
+    max_count = max(int(p.count) for p in points)
+    params = [
+        {"count": jnp.int32(p.count), "radius": jnp.float32(p.radius), "p_inside": jnp.float32(p.p_inside)}
+        for p in points
+    ]
+    return (lambda key, tables, prm: cluster(key, tables, prm, max_count)), params
+

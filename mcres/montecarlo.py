@@ -1,0 +1,175 @@
+"""The Monte-Carlo driver (SPEC 5): trial keys, chunks, streaming accumulators, sweeps.
+
+Trial ``t`` uses ``fold_in(key(seed), t)`` at every sweep point, so the points share their
+random numbers (smoother curves) and nothing depends on the chunk size. Each chunk is one call
+of a function jitted once per packing and model; it returns per-trial integers that the host
+folds into fixed-size accumulators, so memory does not grow with the number of trials.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .config import ConfigError, KOfN
+from .failures import FailureTables, build_failure_tables, sampler
+from .recovery import Tables, recover
+from .scenario import Planner
+
+#: QoC and coverage histograms have this many bins on [0, 1) plus one for exactly 1, so
+#: quantiles are reported to 1e-4, rounded down.
+HIST_BINS = 10_000
+KINDS = ("promote", "lend", "lender-promote")
+
+
+@dataclass
+class Accumulator:
+    """Running totals of one sweep point; integers only, so merging is exact."""
+
+    levels: int
+    n_leaves: int
+    trials: int = 0
+    success: int = 0
+    failed: int = 0
+    level_count: np.ndarray = None  # (L,) sum of UAVs per level
+    level_sq: np.ndarray = None  # (L,) sum of squared UAVs per level (for intervals)
+    top_level: np.ndarray = None  # (L,) trials whose highest level is l (index l-1)
+    moves: np.ndarray = None  # (3,) by KINDS
+    covered_weight: int = 0
+    quality_weight: int = 0
+    qoc_sq: float = 0.0  # sum of squared per-trial QoC (for intervals on the mean)
+    coverage_sq: float = 0.0  # sum of squared per-trial coverage
+    qoc_hist: np.ndarray = None  # (HIST_BINS + 1,)
+    coverage_hist: np.ndarray = None
+    leaf_uncovered: np.ndarray = None  # (n,) trials that left each leaf uncovered
+    leaf_high: np.ndarray = None  # (n,) trials that served each leaf only from level >= 2
+    trace: list = field(default_factory=list)  # (trials, successes) after each chunk
+
+    def __post_init__(self):
+        L, n = self.levels, self.n_leaves
+        zeros = lambda k: np.zeros(k, dtype=np.int64)  # noqa: E731
+        for name, size in [("level_count", L), ("level_sq", L), ("top_level", L), ("moves", 3),
+                           ("qoc_hist", HIST_BINS + 1), ("coverage_hist", HIST_BINS + 1),
+                           ("leaf_uncovered", n), ("leaf_high", n)]:
+            if getattr(self, name) is None:
+                setattr(self, name, zeros(size))
+
+    def add(self, rows: dict, leaf_uncovered: np.ndarray, leaf_high: np.ndarray,
+            total_weight: int) -> None:
+        """Fold one chunk's valid per-trial rows into the totals."""
+        L = self.levels
+        self.trials += len(rows["success"])
+        self.success += int(rows["success"].sum())
+        self.failed += int(rows["n_failed"].sum())
+        levels = rows["levels"].astype(np.int64)
+        self.level_count += levels.sum(axis=0)
+        self.level_sq += (levels**2).sum(axis=0)
+        self.top_level += np.bincount(rows["top_level"] - 1, minlength=L)[:L]
+        self.moves += rows["moves"].sum(axis=0)
+        covered = rows["covered_weight"].astype(np.int64)
+        quality = rows["quality_weight"].astype(np.int64)
+        self.covered_weight += int(covered.sum())
+        self.quality_weight += int(quality.sum())
+        self.qoc_sq += float(((quality / (total_weight << (L - 1))) ** 2).sum())
+        self.coverage_sq += float(((covered / total_weight) ** 2).sum())
+        self.qoc_hist += np.bincount(quality * HIST_BINS // (total_weight << (L - 1)),
+                                     minlength=HIST_BINS + 1)
+        self.coverage_hist += np.bincount(covered * HIST_BINS // total_weight,
+                                          minlength=HIST_BINS + 1)
+        self.leaf_uncovered += leaf_uncovered
+        self.leaf_high += leaf_high
+        self.trace.append((self.trials, self.success))
+
+
+@dataclass
+class Point:
+    """One failure setting and what its trials gave."""
+
+    params: dict
+    acc: Accumulator
+
+
+def _chunk_function(tables: Tables, ftables: FailureTables, fail: Callable, size: int):
+    """A jitted ``(key, start, trials, params) -> rows`` over trials start..start+size-1."""
+    pos = tables.leaf_pos
+
+    def trial(key, t, params):
+        failed = fail(jax.random.fold_in(key, t), ftables, params)
+        outcome, _ = recover(tables, failed)
+        return outcome
+
+    @jax.jit
+    def chunk(key, start, trials, params):
+        index = start + jnp.arange(size, dtype=jnp.int32)
+        valid = index < trials
+        out = jax.vmap(trial, in_axes=(None, 0, None))(key, index, params)
+        leaf_level = out.leaf_level.reshape(size, -1)[:, pos]  # (size, n) in id order
+        uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)
+        high = ((leaf_level >= 2) & valid[:, None]).sum(axis=0)
+        rows = {name: getattr(out, name) for name in
+                ("success", "n_failed", "levels", "top_level", "moves",
+                 "covered_weight", "quality_weight")}
+        return rows, uncovered, high
+
+    return chunk
+
+
+class Simulator:
+    """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
+
+    def __init__(self, planner: Planner, chunk_size: int | None = None):
+        self.planner = planner
+        config = planner.config
+        self.chunk_size = chunk_size or config.run.chunk_size
+        n = planner.packing.n_leaves
+        self.points = config.failure_points()
+        for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
+            if isinstance(p, KOfN) and p.k > n:
+                raise ConfigError(where, f"k = {p.k} is above the fleet size {n}")
+        fail, self.params = sampler(self.points, n)
+        self.ftables = build_failure_tables(planner.packing)
+        self._chunk = _chunk_function(planner.tables, self.ftables, fail, self.chunk_size)
+        self.compile_s = None
+
+    def run_point(self, index: int, trials: int, seed: int, progress=None) -> Accumulator:
+        """All trials of sweep point ``index`` (0 = the headline setting)."""
+        tables = self.planner.tables
+        acc = Accumulator(tables.levels, tables.n)
+        key = jax.random.key(seed)
+        params = self.params[index]
+        for start in range(0, trials, self.chunk_size):
+            t0 = time.perf_counter()
+            rows, uncovered, high = jax.device_get(
+                self._chunk(key, jnp.int32(start), jnp.int32(trials), params))
+            if self.compile_s is None:
+                self.compile_s = time.perf_counter() - t0
+            valid = min(self.chunk_size, trials - start)
+            rows = {k: np.asarray(v)[:valid] for k, v in rows.items()}
+            acc.add(rows, np.asarray(uncovered, np.int64), np.asarray(high, np.int64),
+                    tables.total_weight)
+            if progress is not None:
+                progress(valid)
+        return acc
+
+    def run(self, trials: int, seed: int, progress=None) -> list[Point]:
+        return [
+            Point(point_params(p), self.run_point(k, trials, seed, progress))
+            for k, p in enumerate(self.points)
+        ]
+
+
+def point_params(point) -> dict:
+    return point.model_dump()
+
+
+def sample_failures(simulator: Simulator, trials: Iterable[int], seed: int, index: int = 0) -> np.ndarray:
+    """The failed masks of the given trial indices, exactly as the Monte Carlo draws them."""
+    fail, params = sampler(simulator.points, simulator.planner.packing.n_leaves)
+    key = jax.random.key(seed)
+    draw = jax.jit(jax.vmap(lambda t: fail(jax.random.fold_in(key, t), simulator.ftables, params[index])))
+    return np.asarray(draw(jnp.asarray(list(trials), dtype=jnp.int32)))

@@ -1,0 +1,49 @@
+"""Estimates with intervals from the Monte-Carlo accumulators."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+from .montecarlo import HIST_BINS, KINDS, Accumulator
+
+
+def proportion_ci(count: int, trials: int, confidence: float = 0.95,
+                  method: str = "wilson") -> tuple[float, float]:
+    """Two-sided interval for a binomial proportion (Wilson or Clopper-Pearson 'exact')."""
+    if trials == 0:
+        return (0.0, 1.0)
+    ci = stats.binomtest(count, trials).proportion_ci(confidence_level=confidence, method=method)
+    return (float(ci.low), float(ci.high))
+
+
+def hist_quantile(hist: np.ndarray, q: float) -> float:
+    """The q-quantile of values binned by :data:`HIST_BINS`: the lower edge of its bin."""
+    total = hist.sum()
+    if total == 0:
+        return float("nan")
+    rank = max(1, int(np.ceil(q * total)))
+    return float(np.searchsorted(np.cumsum(hist), rank) / HIST_BINS)
+
+
+def point_summary(params: dict, acc: Accumulator, total_weight: int) -> dict:
+    """One point of ``summary.json`` (the contract of issue 2): estimates only."""
+    n, L = acc.trials, acc.levels
+    lo, hi = proportion_ci(acc.success, n)
+    qoc_scale = total_weight * 2 ** (L - 1) * n
+    return {
+        "params": params,
+        "trials": n,
+        "success": {"count": acc.success, "rate": acc.success / n, "ci": [lo, hi]},
+        "levels_mean": {str(l): float(acc.level_count[l - 1] / n) for l in range(1, L + 1)},
+        "top_level_hist": {str(l): int(acc.top_level[l - 1]) for l in range(1, L + 1)},
+        "qoc": {
+            "mean": acc.quality_weight / qoc_scale,
+            "p05": hist_quantile(acc.qoc_hist, 0.05),
+            "p50": hist_quantile(acc.qoc_hist, 0.50),
+            "p95": hist_quantile(acc.qoc_hist, 0.95),
+        },
+        "coverage_mean": acc.covered_weight / (total_weight * n),
+        "moves_mean": {k: float(acc.moves[i] / n) for i, k in enumerate(KINDS)},
+        "failed_mean": acc.failed / n,
+    }
