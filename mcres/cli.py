@@ -170,9 +170,25 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_check(args) -> int:
+    from .check import check, check_writable, format_table, write_junit
+
+    config = load_config(args.config)
+    if args.junit:
+        check_writable(args.junit)
+    result = check(config, trials=args.trials, seed=args.seed,
+                   until_decided=args.until_decided, max_trials=args.max_trials)
+    if args.junit:
+        write_junit(result, args.junit)
+    if args.json:
+        print(json.dumps(result.document()))
+    else:
+        print(format_table(result))
+    return result.exit_code
+
+
 def cmd_bench(args) -> int:
     import jax
-    import jax.numpy as jnp
 
     from . import reference
     from .montecarlo import Simulator, sample_failures
@@ -184,7 +200,7 @@ def cmd_bench(args) -> int:
     seed, trials = config.run.seed, args.trials
     key = jax.random.key(seed)
     t0 = time.perf_counter()
-    jax.block_until_ready(simulator._chunk(key, jnp.int32(0), jnp.int32(trials), simulator.params[0]))
+    jax.block_until_ready(simulator.chunk(key, 0, trials))
     compile_s = time.perf_counter() - t0
     times = []
     for _ in range(args.repeats):
@@ -249,6 +265,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="rebuild report.html and report.pdf of a run folder")
     p.add_argument("run_dir")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("check", help="the CI gate: judge the config's expect: list "
+                                     "(exit 0 pass, 1 fail, 3 inconclusive)")
+    p.add_argument("config")
+    p.add_argument("--trials", type=_positive,
+                   help="trials per point (overrides run.trials); the first look with "
+                        "--until-decided")
+    p.add_argument("--seed", type=_seed, help="overrides run.seed")
+    p.add_argument("--junit", help="also write JUnit XML here, one testcase per expectation")
+    p.add_argument("--json", action="store_true", help="print the verdicts as JSON")
+    p.add_argument("--until-decided", action="store_true",
+                   help="look after doubling batches and stop once every expectation is "
+                        "decided (error spent over the looks)")
+    p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
+    p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("bench", help="engine and reference throughput")
     p.add_argument("config")

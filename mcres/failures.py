@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import shapely
 
-from .config import Cluster, KOfN
+from .config import KOfN
 from .packing import Packing
 
 
@@ -44,9 +44,20 @@ def build_failure_tables(packing: Packing) -> FailureTables:
 
 
 def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
-    """Exactly ``k`` distinct UAVs, uniformly: the first ``k`` of a random permutation."""
-    order = jax.random.permutation(key, tables.n)
-    return jnp.zeros(tables.n, bool).at[order].set(jnp.arange(tables.n) < params["k"])
+    """Exactly ``k`` distinct UAVs, uniformly over the k-subsets (Floyd's algorithm).
+
+    Floyd's k steps replace a sort of all n UAVs, which dominated the trial cost. Step ``j``
+    draws ``t`` in ``0..j`` as a 32-bit random word modulo ``j + 1``: the bias is below
+    ``n / 2^32`` (under 4e-8 for n = 153).
+    """
+    n = tables.n
+    words = jax.random.bits(key, (n,), dtype=jnp.uint32)
+
+    def step(j, failed):
+        t = (words[j] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
+        return failed.at[jnp.where(failed[t], j, t)].set(True)
+
+    return jax.lax.fori_loop(n - params["k"], n, step, jnp.zeros(n, bool))
 
 
 def iid(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
@@ -88,5 +99,15 @@ def sampler(points: list, n: int) -> tuple[Callable, list[dict]]:
         {"count": jnp.int32(p.count), "radius": jnp.float32(p.radius), "p_inside": jnp.float32(p.p_inside)}
         for p in points
     ]
-    return (lambda key, tables, prm: cluster(key, tables, prm, max_count)), params
+    return ClusterModel(max_count), params
+
+
+@dataclass(frozen=True)
+class ClusterModel:
+    """:func:`cluster` with its static centre capacity; hashable, so jit caches it by value."""
+
+    max_count: int
+
+    def __call__(self, key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
+        return cluster(key, tables, params, self.max_count)
 

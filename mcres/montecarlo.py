@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Callable, Iterable
 
 import jax
@@ -94,29 +95,29 @@ class Point:
     acc: Accumulator
 
 
-def _chunk_function(tables: Tables, ftables: FailureTables, fail: Callable, size: int):
-    """A jitted ``(key, start, trials, params) -> rows`` over trials start..start+size-1."""
-    pos = tables.leaf_pos
+@partial(jax.jit, static_argnames=("fail", "size"))
+def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
+              start: jax.Array, trials: jax.Array, *, fail: Callable, size: int):
+    """Trials ``start .. start+size-1`` (those ``< trials`` count): per-trial rows, leaf totals.
 
-    def trial(key, t, params):
+    Jitted once per table shapes, failure model and chunk size; every argument but those two
+    is traced, so new seeds, sweep values and configs of the same shape reuse the program.
+    """
+    def trial(t):
         failed = fail(jax.random.fold_in(key, t), ftables, params)
         outcome, _ = recover(tables, failed)
         return outcome
 
-    @jax.jit
-    def chunk(key, start, trials, params):
-        index = start + jnp.arange(size, dtype=jnp.int32)
-        valid = index < trials
-        out = jax.vmap(trial, in_axes=(None, 0, None))(key, index, params)
-        leaf_level = out.leaf_level.reshape(size, -1)[:, pos]  # (size, n) in id order
-        uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)
-        high = ((leaf_level >= 2) & valid[:, None]).sum(axis=0)
-        rows = {name: getattr(out, name) for name in
-                ("success", "n_failed", "levels", "top_level", "moves",
-                 "covered_weight", "quality_weight")}
-        return rows, uncovered, high
-
-    return chunk
+    index = start + jnp.arange(size, dtype=jnp.int32)
+    valid = index < trials
+    out = jax.vmap(trial)(index)
+    leaf_level = out.leaf_level.reshape(size, -1)[:, tables.leaf_pos]  # (size, n), id order
+    uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)
+    high = ((leaf_level >= 2) & valid[:, None]).sum(axis=0)
+    rows = {name: getattr(out, name) for name in
+            ("success", "n_failed", "levels", "top_level", "moves",
+             "covered_weight", "quality_weight")}
+    return rows, uncovered, high
 
 
 class Simulator:
@@ -131,21 +132,23 @@ class Simulator:
         for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
             if isinstance(p, KOfN) and p.k > n:
                 raise ConfigError(where, f"k = {p.k} is above the fleet size {n}")
-        fail, self.params = sampler(self.points, n)
+        self.fail, self.params = sampler(self.points, n)
         self.ftables = build_failure_tables(planner.packing)
-        self._chunk = _chunk_function(planner.tables, self.ftables, fail, self.chunk_size)
         self.compile_s = None
+
+    def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
+        """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
+        return run_chunk(self.planner.tables, self.ftables, self.params[index], key,
+                         jnp.int32(start), jnp.int32(trials), fail=self.fail, size=self.chunk_size)
 
     def run_point(self, index: int, trials: int, seed: int, progress=None) -> Accumulator:
         """All trials of sweep point ``index`` (0 = the headline setting)."""
         tables = self.planner.tables
         acc = Accumulator(tables.levels, tables.n)
         key = jax.random.key(seed)
-        params = self.params[index]
         for start in range(0, trials, self.chunk_size):
             t0 = time.perf_counter()
-            rows, uncovered, high = jax.device_get(
-                self._chunk(key, jnp.int32(start), jnp.int32(trials), params))
+            rows, uncovered, high = jax.device_get(self.chunk(key, start, trials, index))
             if self.compile_s is None:
                 self.compile_s = time.perf_counter() - t0
             valid = min(self.chunk_size, trials - start)
@@ -169,7 +172,7 @@ def point_params(point) -> dict:
 
 def sample_failures(simulator: Simulator, trials: Iterable[int], seed: int, index: int = 0) -> np.ndarray:
     """The failed masks of the given trial indices, exactly as the Monte Carlo draws them."""
-    fail, params = sampler(simulator.points, simulator.planner.packing.n_leaves)
+    fail, params = simulator.fail, simulator.params[index]
     key = jax.random.key(seed)
-    draw = jax.jit(jax.vmap(lambda t: fail(jax.random.fold_in(key, t), simulator.ftables, params[index])))
+    draw = jax.jit(jax.vmap(lambda t: fail(jax.random.fold_in(key, t), simulator.ftables, params)))
     return np.asarray(draw(jnp.asarray(list(trials), dtype=jnp.int32)))

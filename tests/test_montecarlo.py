@@ -1,0 +1,121 @@
+"""Failure models and the Monte-Carlo driver: determinism, chunking, the models' laws."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from mcres.failures import build_failure_tables, cluster, cluster_points, iid, k_of_n
+from mcres.montecarlo import Simulator
+from mcres.run import simulate
+
+
+def keys(count, seed=0):
+    return jax.vmap(lambda t: jax.random.fold_in(jax.random.key(seed), t))(jnp.arange(count))
+
+
+def test_k_of_n_fails_exactly_k_distinct(uh_planner):
+    tables = build_failure_tables(uh_planner.packing)
+    for k in (0, 1, 19, 152, 153):
+        masks = jax.vmap(lambda key: k_of_n(key, tables, {"k": jnp.int32(k)}))(keys(2000))
+        assert (np.asarray(masks).sum(axis=1) == k).all()
+
+
+def test_k_of_n_is_uniform_over_uavs(uh_planner):
+    tables = build_failure_tables(uh_planner.packing)
+    trials, k, n = 20_000, 19, tables.n
+    masks = np.asarray(jax.vmap(lambda key: k_of_n(key, tables, {"k": jnp.int32(k)}))(keys(trials)))
+    # each UAV fails with probability k/n; all n per-UAV counts inside a 99.9% Bonferroni band
+    lo, hi = stats.binom.interval(1 - 0.001 / n, trials, k / n)
+    counts = masks.sum(axis=0)
+    assert ((counts >= lo) & (counts <= hi)).all()
+
+
+def test_iid_mean_within_a_999_interval(uh_planner):
+    tables = build_failure_tables(uh_planner.packing)
+    trials, p = 4000, 0.13
+    masks = np.asarray(jax.vmap(lambda key: iid(key, tables, {"p": jnp.float32(p)}))(keys(trials)))
+    total = trials * tables.n
+    lo, hi = stats.binom.interval(0.999, total, p)
+    assert lo <= masks.sum() <= hi
+
+
+def test_cluster_fails_only_uavs_within_the_radius(uh_planner):
+    tables = build_failure_tables(uh_planner.packing)
+    params = {"count": jnp.int32(2), "radius": jnp.float32(150.0), "p_inside": jnp.float32(1.0)}
+    ks = keys(500, seed=3)
+    masks = np.asarray(jax.vmap(lambda key: cluster(key, tables, params, 3))(ks))
+    # the same key split the same way gives the centres the model used
+    centres = np.asarray(jax.vmap(lambda key: cluster_points(jax.random.split(key)[0], tables, 3))(ks))
+    d = np.linalg.norm(np.asarray(tables.centers)[None, :, None, :] - centres[:, None, :2, :], axis=-1)
+    within = (d <= 150.0 + 1e-3).any(axis=2)
+    assert not (masks & ~within).any()
+    assert masks.any()
+    clearly_inside = (d <= 150.0 - 1e-3).any(axis=2)
+    assert (masks | ~clearly_inside).all()  # p_inside = 1: everyone inside fails
+
+
+def test_cluster_centres_fall_inside_the_area(campus_planner):
+    import shapely
+
+    tables = build_failure_tables(campus_planner.packing)
+    pts = np.asarray(cluster_points(jax.random.key(0), tables, 2000)) + campus_planner.packing.origin
+    inside = shapely.contains_xy(campus_planner.packing.area.buffer(1e-3), pts[:, 0], pts[:, 1])
+    assert inside.all()
+
+
+def integer_totals(result):
+    out = []
+    for p in result.points:
+        a = p.acc
+        out.append((a.trials, a.success, a.failed, a.level_count.tolist(), a.top_level.tolist(),
+                    a.moves.tolist(), a.covered_weight, a.quality_weight, a.qoc_hist.tolist(),
+                    a.leaf_uncovered.tolist(), a.leaf_high.tolist()))
+    return out
+
+
+@pytest.fixture(scope="module")
+def short_uh(uh_config):
+    sweep = uh_config.sweep.model_copy(update={"values": [60.0, 150.0]})
+    return uh_config.model_copy(update={"sweep": sweep})
+
+
+def test_same_seed_same_summary(short_uh):
+    a = simulate(short_uh, trials=3000, seed=11).summary()["points"]
+    b = simulate(short_uh, trials=3000, seed=11).summary()["points"]
+    c = simulate(short_uh, trials=3000, seed=12).summary()["points"]
+    assert a == b
+    assert a != c
+
+
+def test_chunk_size_does_not_change_integer_results(short_uh):
+    small = simulate(short_uh, trials=5000, seed=2, chunk_size=1000)
+    large = simulate(short_uh, trials=5000, seed=2, chunk_size=4096)
+    assert integer_totals(small) == integer_totals(large)
+
+
+def test_summary_points_follow_the_contract(short_uh):
+    summary = simulate(short_uh, trials=500, seed=0).summary()
+    points = summary["points"]
+    assert [p["params"]["k"] for p in points] == [19, 60, 150]
+    first = points[0]
+    assert set(first) == {"params", "trials", "success", "levels_mean", "top_level_hist", "qoc",
+                          "coverage_mean", "moves_mean", "failed_mean"}
+    assert first["trials"] == 500 and first["failed_mean"] == 19
+    lo, hi = first["success"]["ci"]
+    assert lo <= first["success"]["rate"] <= hi
+    assert sum(first["top_level_hist"].values()) == 500
+    assert sum(first["levels_mean"].values()) == pytest.approx(153 - 19)
+    assert 0 <= first["qoc"]["p05"] <= first["qoc"]["p50"] <= first["qoc"]["p95"] <= 1
+    assert set(first["moves_mean"]) == {"promote", "lend", "lender-promote"}
+    assert "wall_s" in summary["provenance"]
+
+
+def test_k_above_the_fleet_is_refused(uh_config, uh_planner):
+    from mcres.config import ConfigError, KOfN
+
+    config = uh_config.model_copy(update={"failures": KOfN(model="k_of_n", k=154), "sweep": None})
+    uh_planner_copy = type(uh_planner)(config)
+    with pytest.raises(ConfigError, match="failures.k"):
+        Simulator(uh_planner_copy)
