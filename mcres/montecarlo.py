@@ -127,6 +127,9 @@ class Simulator:
         self.planner = planner
         config = planner.config
         self.chunk_size = chunk_size or config.run.chunk_size
+        if chunk_size is None:
+            # A short run need not pad to a full chunk; powers of two bound the recompiles.
+            self.chunk_size = min(self.chunk_size, 1 << max(8, (config.run.trials - 1).bit_length()))
         n = planner.packing.n_leaves
         self.points = config.failure_points()
         for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
