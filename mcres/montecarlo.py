@@ -144,12 +144,18 @@ class Simulator:
         return run_chunk(self.planner.tables, self.ftables, self.params[index], key,
                          jnp.int32(start), jnp.int32(trials), fail=self.fail, size=self.chunk_size)
 
-    def run_point(self, index: int, trials: int, seed: int, progress=None) -> Accumulator:
-        """All trials of sweep point ``index`` (0 = the headline setting)."""
+    def run_point(self, index: int, trials: int, seed: int, progress=None,
+                  acc: Accumulator | None = None) -> Accumulator:
+        """Trials of sweep point ``index`` (0 = the headline) up to ``trials``.
+
+        With ``acc``, continues it from its ``acc.trials`` in place: trial ``t`` is
+        ``fold_in(key(seed), t)`` whatever the chunking, so extending n trials to 2n gives the
+        totals of one run of 2n.
+        """
         tables = self.planner.tables
-        acc = Accumulator(tables.levels, tables.n)
+        acc = acc if acc is not None else Accumulator(tables.levels, tables.n)
         key = jax.random.key(seed)
-        for start in range(0, trials, self.chunk_size):
+        for start in range(acc.trials, trials, self.chunk_size):
             t0 = time.perf_counter()
             rows, uncovered, high = jax.device_get(self.chunk(key, start, trials, index))
             if self.compile_s is None:

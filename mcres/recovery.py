@@ -1,13 +1,16 @@
 """The recovery rules of SPEC section 3 as one pure JAX function of one scenario.
 
-Layout. Every level ``l`` is a dense grid over all root squares, ``(H_l, W_l)`` with
-``H_l = rows_of_roots * 2^(L+1-l)``; a level-``l`` cell ``(i, j)`` is grid entry ``[j, i]``, so
-row-major order is the SPEC's cell order. The state is one int32 grid per level holding the id
-of the active UAV that sits over that cell at that level, or -1. At most one UAV ever sits over
-a cell at a level (a UAV only moves onto an uncovered cell), so this is the whole state, and
-"the UAVs in cell S" are the occupied entries of S's quadtree block on the levels below. Cover
-counts run down the levels by repetition, "is every leaf covered" runs up by 2x2 block minima:
-dense array work with no gathers, which XLA vectorises well on CPU.
+Layout. The state is one int32 array per level holding the id of the active UAV that sits
+over each cell at that level, or -1. At most one UAV ever sits over a cell at a level (a UAV
+only moves onto an uncovered cell), so this is the whole state, and "the UAVs in cell S" are
+the occupied entries of S's quadtree block on the levels below.
+
+The arrays are quadtree-major: a level-``lv`` array has shape ``(4,) * (L+1-lv) + (Ry, Rx)``,
+axis 0 being a cell's position among its parent's four children (``2 * (j & 1) + (i & 1)``),
+axis 1 the parent's position among its parent's children, and so on up to the root squares
+``(Ry, Rx)``. Going up a level is a reduction over axis 0 and going down a broadcast along a
+new axis 0, both over contiguous memory, which XLA vectorises well. Row-major grids (the
+SPEC's cell order) appear only where order matters: the lending loop and the trace.
 
 Rule C needs exact distance comparisons: every centre lies on the lattice of half leaf sides,
 so squared distances are integers, precomputed on the host into rank tables per relative slot.
@@ -41,17 +44,19 @@ BIG = 1 << 30  # larger than any key, count or id
 class Tables:
     """Static arrays of one packing, as the engine sees them (index ``l-1`` is level ``l``)."""
 
-    exists: tuple  # per level: bool (H_l, W_l), the cell holds a deployed leaf
-    leaf_id: jax.Array  # (H_1, W_1) int32 UAV id over each leaf, -1 where no leaf
-    leaf_pos: jax.Array  # (n,) int32 flat level-1 grid index of every UAV's leaf
-    weight: jax.Array  # (H_1, W_1) int32 leaf weight in units of leaf_side^2 / weight_unit
-    promote_rank: tuple  # per level l >= 2, per level lv <= l: (H_lv, W_lv) distance rank to
-    #                      the centre of the level-l cell above (tiled over the grid)
-    lend_rank: tuple  # per level l >= 2, per level lv <= l: (8, b, b) distance rank of each slot
-    #                   of a lender's block to the orphan, for each of the 8 neighbour offsets
-    self_rank: tuple  # per level l >= 2, per level lv <= l: (b, b) rank to the block's own centre
+    exists: tuple  # per level: bool quadtree-major array, the cell holds a deployed leaf
+    leaf_id: jax.Array  # level-1 array: int32 UAV id over each leaf, -1 where no leaf
+    leaf_pos: jax.Array  # (n,) int32 flat level-1 index of every UAV's leaf
+    weight: jax.Array  # level-1 array: int32 leaf weight in units of leaf_side^2 / weight_unit
+    self_rank: tuple  # per level l >= 2, per level lv <= l: (4,)*(l-lv) + (1,) distance rank of
+    #                   each slot of a level-l block to the block's own centre
+    lend_rank: tuple  # per level l >= 2, per level lv <= l: (8,) + the same, rank to the
+    #                   centre of the orphan at each of the 8 neighbour offsets of the lender
+    to_quad: tuple  # per level: (H_l W_l,) int32 flat quadtree index of each row-major cell
+    address: tuple  # per level l >= 2: (H_l W_l, L+3-l) int32 quadtree address of each cell
     centers: jax.Array  # (n, 2) float32 leaf centres relative to the grid origin, metres
     levels: int = field(metadata=dict(static=True))
+    roots: tuple = field(metadata=dict(static=True))  # (Ry, Rx) root squares
     n: int = field(metadata=dict(static=True))
     n_ranks: tuple = field(metadata=dict(static=True))  # per level l >= 2: ranks are < n_ranks
     weight_unit: int = field(metadata=dict(static=True))
@@ -68,13 +73,13 @@ class Outcome(NamedTuple):
     moves: jax.Array  # (3,) int32 promote, lend, lender-promote
     covered_weight: jax.Array  # int32, sum of covered leaf weights
     quality_weight: jax.Array  # int32, sum of w * q * 2^(L-1) (an integer: q = 2^(1-l))
-    leaf_level: jax.Array  # (H_1, W_1) int32 lowest level covering each leaf, 0 if uncovered
+    leaf_level: jax.Array  # level-1 array: lowest level covering each leaf, 0 if uncovered
 
 
 class Trace(NamedTuple):
     """What the rules did, for one scenario: enough to list every move in order."""
 
-    occupant: tuple  # per level: final (H_l, W_l) grid of UAV ids, -1 empty
+    occupant: tuple  # per level: final row-major (H_l, W_l) grid of UAV ids, -1 empty
     promoted: tuple  # per level l >= 2: (H_l, W_l) id promoted to each cell in step A, -1
     lent: tuple  # per level l >= 2: (H_l W_l,) id lent to each orphan (flat index), -1
     lender: tuple  # per level l >= 2: (H_l W_l,) flat index of the lender cell, -1
@@ -84,22 +89,39 @@ class Trace(NamedTuple):
 # --- host side: tables -------------------------------------------------------------------
 
 
-def _slot_centres(level: int, lv: int) -> tuple[np.ndarray, np.ndarray]:
-    """Centres of the level-lv slots of a level-`level` block, in half leaf sides from its corner."""
-    b = 2 ** (level - lv)
-    k = (2 * np.arange(b) + 1) * 2 ** (lv - 1)
-    return np.meshgrid(k, k, indexing="xy")  # x varies along columns, y along rows
+def quad_order(grid: np.ndarray, levels: int, level: int, roots: tuple) -> np.ndarray:
+    """A row-major (H_l, W_l) grid of level ``level`` in quadtree-major layout (see above)."""
+    k = levels + 1 - level
+    ry, rx = roots[1], roots[0]
+    g = grid.reshape((ry,) + (2,) * k + (rx,) + (2,) * k)
+    # axis 1 + m holds bit k-1-m of j; axis k + 2 + m holds bit k-1-m of i
+    axes = []
+    for t in range(k):  # t = 0 is the finest bit: the child index at this level
+        axes += [k - t, 2 * k + 1 - t]
+    g = g.transpose(axes + [0, k + 1])
+    return g.reshape((4,) * k + (ry, rx) + grid.shape[2:])
+
+
+def _slot_offsets(depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """(di, dj) of every slot (c_0, ..., c_depth-1) of a block, in cells of the slot's level."""
+    if depth == 0:
+        return np.zeros(()), np.zeros(())
+    c = np.indices((4,) * depth)
+    di = sum((c[t] & 1) << t for t in range(depth))
+    dj = sum((c[t] >> 1) << t for t in range(depth))
+    return di, dj
 
 
 def _rank_tables(level: int):
     """Integer distance ranks of every slot of a block to its own centre and to its 8 neighbours."""
-    half = 2 ** (level - 1)  # the block's centre, in half leaf sides
+    half = 2 ** (level - 1)  # the block's centre, in half leaf sides from its corner
     step = 2**level  # one block side
     dests = [(half, half)] + [(half - di * step, half - dj * step) for di, dj in NEIGHBOUR_OFFSETS]
     d2 = {}
     for lv in range(1, level + 1):
-        x, y = _slot_centres(level, lv)
-        d2[lv] = np.stack([(x - cx) ** 2 + (y - cy) ** 2 for cx, cy in dests])
+        di, dj = _slot_offsets(level - lv)
+        x, y = (2 * di + 1) * 2 ** (lv - 1), (2 * dj + 1) * 2 ** (lv - 1)
+        d2[lv] = np.stack([(x - cx) ** 2 + (y - cy) ** 2 for cx, cy in dests])[..., None]
     values = np.unique(np.concatenate([v.ravel() for v in d2.values()]))
     ranks = {lv: np.searchsorted(values, v).astype(np.int32) for lv, v in d2.items()}
     return ranks, len(values)
@@ -107,7 +129,8 @@ def _rank_tables(level: int):
 
 def build_tables(packing: Packing) -> Tables:
     """The engine's static arrays for ``packing`` (host, numpy)."""
-    levels, n = packing.levels, packing.n_leaves
+    levels, n, roots = packing.levels, packing.n_leaves, packing.roots
+    quad = lambda grid, level: quad_order(grid, levels, level, roots)  # noqa: E731
     leaf_index = packing.cell_index(1)
     exists = [leaf_index >= 0]
     for _ in range(2, levels + 1):
@@ -123,26 +146,37 @@ def build_tables(packing: Packing) -> Tables:
     ij = packing.cells[0]
     weight[ij[:, 1], ij[:, 0]] = w
 
-    promote_rank, lend_rank, self_rank, n_ranks = [], [], [], []
+    to_quad, address = [], []
+    for level in range(1, levels + 1):
+        rows, cols = packing.grid_shape(level)
+        q = quad(np.arange(rows * cols).reshape(rows, cols), level)
+        inverse = np.empty(rows * cols, dtype=np.int64)
+        inverse[q.ravel()] = np.arange(rows * cols)
+        to_quad.append(inverse)
+        if level >= 2:
+            address.append(np.stack(np.unravel_index(inverse, q.shape), axis=1).astype(np.int32))
+
+    lend_rank, self_rank, n_ranks = [], [], []
     for level in range(2, levels + 1):
         ranks, count = _rank_tables(level)
-        rows, cols = packing.grid_shape(level)
-        promote_rank.append(tuple(jnp.asarray(np.tile(ranks[lv][0], (rows, cols))) for lv in range(1, level + 1)))
         lend_rank.append(tuple(jnp.asarray(ranks[lv][1:]) for lv in range(1, level + 1)))
         self_rank.append(tuple(jnp.asarray(ranks[lv][0]) for lv in range(1, level + 1)))
         n_ranks.append(count)
 
+    leaf_rm = ij[:, 1] * leaf_index.shape[1] + ij[:, 0]
     centers = packing.centers(1) - packing.origin
     return Tables(
-        exists=tuple(jnp.asarray(e) for e in exists),
-        leaf_id=jnp.asarray(leaf_index.astype(np.int32)),
-        leaf_pos=jnp.asarray((ij[:, 1] * leaf_index.shape[1] + ij[:, 0]).astype(np.int32)),
-        weight=jnp.asarray(weight),
-        promote_rank=tuple(promote_rank),
-        lend_rank=tuple(lend_rank),
+        exists=tuple(jnp.asarray(quad(e, lv)) for lv, e in enumerate(exists, start=1)),
+        leaf_id=jnp.asarray(quad(leaf_index.astype(np.int32), 1)),
+        leaf_pos=jnp.asarray(to_quad[0][leaf_rm].astype(np.int32)),
+        weight=jnp.asarray(quad(weight, 1)),
         self_rank=tuple(self_rank),
+        lend_rank=tuple(lend_rank),
+        to_quad=tuple(jnp.asarray(t.astype(np.int32)) for t in to_quad),
+        address=tuple(jnp.asarray(a) for a in address),
         centers=jnp.asarray(centers.astype(np.float32)),
         levels=levels,
+        roots=(roots[1], roots[0]),
         n=n,
         n_ranks=tuple(n_ranks),
         weight_unit=unit,
@@ -150,23 +184,25 @@ def build_tables(packing: Packing) -> Tables:
     )
 
 
-# --- grid helpers ------------------------------------------------------------------------
+# --- quadtree helpers --------------------------------------------------------------------
 
 
-def _block(x: jax.Array, b: int, reduce) -> jax.Array:
-    """Reduce every b x b block of a 2-D grid."""
-    if b == 1:
-        return x
-    h, w = x.shape
-    return reduce(x.reshape(h // b, b, w // b, b), axis=(1, 3))
+def _block(x: jax.Array, depth: int, reduce) -> jax.Array:
+    """Reduce each cell's block ``depth`` levels down (quadtree-major: the leading axes)."""
+    return reduce(x, axis=tuple(range(depth))) if depth else x
 
 
-def _spread(x: jax.Array, b: int) -> jax.Array:
-    """Repeat every entry of a 2-D grid over a b x b block."""
-    if b == 1:
-        return x
-    h, w = x.shape
-    return jnp.broadcast_to(x[:, None, :, None], (h, b, w, b)).reshape(h * b, w * b)
+def _spread(x: jax.Array, depth: int) -> jax.Array:
+    """Repeat each cell's value over its block ``depth`` levels down."""
+    return jnp.broadcast_to(x, (4,) * depth + x.shape) if depth else x
+
+
+def _fold(grids: list, depths: list, reduce, combine) -> jax.Array:
+    """Reduce blocks of several levels (``depths[k]`` levels down each) onto one level."""
+    out = _block(grids[0], depths[0], reduce)
+    for g, d in zip(grids[1:], depths[1:]):
+        out = combine(out, _block(g, d, reduce))
+    return out
 
 
 def _cover_minima(occupant: list, exists: list, top: int) -> list:
@@ -177,33 +213,32 @@ def _cover_minima(occupant: list, exists: list, top: int) -> list:
     """
     count = (occupant[top - 1] >= 0).astype(jnp.int32)
     for lv in range(top - 1, 0, -1):
-        count = (occupant[lv - 1] >= 0) + _spread(count, 2)
+        count = (occupant[lv - 1] >= 0) + _spread(count, 1)
     minima = [jnp.where(exists[0], count, BIG)]
-    for lv in range(2, top + 1):
-        minima.append(_block(minima[-1], 2, jnp.min))
+    for _ in range(2, top + 1):
+        minima.append(_block(minima[-1], 1, jnp.min))
     return minima
 
 
-def _choose(occupant: list, minima: list, ranks: list, n_ranks: int, sizes: list, cells_shape=None):
+def _choose(occupant: list, minima: list, ranks: list, n_ranks: int, depths: list) -> jax.Array:
     """Rule C over blocks: per block, the id of the free-first, nearest, lowest-id UAV (BIG if none).
 
-    ``occupant[k]``, ``minima[k]``, ``ranks[k]`` are grids of one level each; ``sizes[k]`` is the
-    block side on that level. A UAV is free when every leaf under it is covered twice.
+    ``occupant[k]``, ``minima[k]`` and ``ranks[k]`` (broadcastable) are arrays of one level each,
+    ``depths[k]`` levels below the blocks' level. A UAV is free when every leaf under it is
+    covered twice.
     """
     keys = [
         jnp.where(occ >= 0, jnp.where(m >= 2, 0, n_ranks) + r, BIG)
         for occ, m, r in zip(occupant, minima, ranks)
     ]
-    best = _reduce_blocks(keys, sizes, jnp.min)
-    ids = [jnp.where(k == _spread(best, b), occ, BIG) for k, occ, b in zip(keys, occupant, sizes)]
-    return _reduce_blocks(ids, sizes, jnp.min)
+    best = _fold(keys, depths, jnp.min, jnp.minimum)
+    ids = [jnp.where(k == _spread(best, d), occ, BIG) for k, occ, d in zip(keys, occupant, depths)]
+    return _fold(ids, depths, jnp.min, jnp.minimum)
 
 
-def _reduce_blocks(grids: list, sizes: list, reduce) -> jax.Array:
-    out = _block(grids[0], sizes[0], reduce)
-    for g, b in zip(grids[1:], sizes[1:]):
-        out = reduce(jnp.stack([out, _block(g, b, reduce)]), axis=0)
-    return out
+def _row_major(x: jax.Array, to_quad: jax.Array) -> jax.Array:
+    """A quadtree-major level array as a flat row-major vector (the SPEC's cell order)."""
+    return x.ravel()[to_quad]
 
 
 # --- the rules ---------------------------------------------------------------------------
@@ -217,16 +252,18 @@ def _promote(tables: Tables, occupant: list, level: int):
     """
     below = occupant[: level - 1]
     minima = _cover_minima(below, tables.exists, level - 1)
-    covered = _block(minima[-1], 2, jnp.min) >= 1  # nothing sits on `level` yet
-    sizes = [2 ** (level - lv) for lv in range(1, level)]
-    inside = _reduce_blocks([(o >= 0).astype(jnp.int32) for o in below], sizes, jnp.sum)
+    covered = _block(minima[-1], 1, jnp.min) >= 1  # nothing sits on `level` yet
+    depths = [level - lv for lv in range(1, level)]
+    inside = _fold([(o >= 0).astype(jnp.int32) for o in below], depths, jnp.sum, jnp.add)
     need = ~covered & (inside > 0)
-    ranks = tables.promote_rank[level - 2][: level - 1]
-    chosen = _choose(below, minima, list(ranks), tables.n_ranks[level - 2], sizes)
-    chosen = jnp.where(need, chosen, -1)
-    moved = [
-        jnp.where((o >= 0) & (o == _spread(chosen, b)), -1, o) for o, b in zip(below, sizes)
+    # Rank tables are per slot of a block; the same for every block, so they broadcast.
+    ranks = [
+        r.reshape(r.shape[:-1] + (1,) * (o.ndim - d))
+        for r, o, d in zip(tables.self_rank[level - 2], below, depths)
     ]
+    chosen = _choose(below, minima, ranks, tables.n_ranks[level - 2], depths)
+    chosen = jnp.where(need, chosen, -1)
+    moved = [jnp.where((o >= 0) & (o == _spread(chosen, d)), -1, o) for o, d in zip(below, depths)]
     occupant = moved + [chosen] + occupant[level:]
     # A promotion stays inside its cell, so the counts hold after step A, and the cells left
     # uncovered are exactly those with nobody inside: the orphans of step B.
@@ -236,11 +273,15 @@ def _promote(tables: Tables, occupant: list, level: int):
 
 def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array):
     """Step B at ``level``: orphans in cell order borrow from the nearest neighbour with >= 2 UAVs."""
-    exists = tables.exists
-    orphan = orphan.ravel()
-    rows, cols = exists[level - 1].shape
-    sizes = [2 ** (level - lv) for lv in range(1, level + 1)]
+    L = tables.levels
+    scale = 2 ** (L + 1 - level)
+    rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
     cells = rows * cols
+    perm = tables.to_quad[level - 1]
+    orphan, inside = _row_major(orphan, perm), _row_major(inside, perm)
+    address = tables.address[level - 2]
+    depths = [level - lv for lv in range(1, level + 1)]
+    tail = (1,) * (L + 3 - level)  # the address axes: fixed to the lender
     index = jnp.arange(cells)
     offsets = jnp.asarray(NEIGHBOUR_OFFSETS, dtype=jnp.int32)
     n_ranks = tables.n_ranks[level - 2]
@@ -256,38 +297,44 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
         sj, si = s // cols, s % cols
         ni, nj = si + offsets[:, 0], sj + offsets[:, 1]
         ok = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
-        ok &= inside.ravel()[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)] >= 2
+        ok &= inside[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)] >= 2
         has = active & ok.any()
         k = jnp.argmax(ok)
-        li, lj = ni[k], nj[k]
-        starts = [(lj * b, li * b) for b in sizes]
-        blocks = [jax.lax.dynamic_slice(g, st, (b, b)) for g, st, b in zip(grids, starts, sizes)]
-        local = [jax.lax.dynamic_slice(e, st, (b, b)) for e, st, b in zip(exists, starts, sizes)]
+        lf = nj[k] * cols + ni[k]
+        a = tuple(address[lf])
+        starts = [(0,) * d + a for d in depths]
+        sizes = [(4,) * d + tail for d in depths]
+        local = [(4,) * d + (1,) for d in depths]
+        blocks = [jax.lax.dynamic_slice(g, st, sz).reshape(sh)
+                  for g, st, sz, sh in zip(grids, starts, sizes, local)]
+        present = [jax.lax.dynamic_slice(e, st, sz).reshape(sh)
+                   for e, st, sz, sh in zip(tables.exists, starts, sizes, local)]
 
-        # x1: rule C with the orphan as destination.
-        # Inside the lender's block nothing covers from above (levels > `level` are empty).
+        # x1: rule C with the orphan as destination. Inside the lender's block nothing covers
+        # from above (levels > `level` are empty).
         ranks = [r[k] for r in lend_rank]
-        x1 = _choose(blocks, _cover_minima(blocks, local, level), ranks, n_ranks, sizes)[0, 0]
+        x1 = _choose(blocks, _cover_minima(blocks, present, level), ranks, n_ranks, depths)[0]
         x1 = jnp.where(has, x1, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
         # x2: if the lender is no longer covered, rule C with the lender as destination.
-        minima = _cover_minima(blocks, local, level)
-        need2 = has & (minima[-1][0, 0] < 1)
-        x2 = _choose(blocks, minima, self_rank, n_ranks, sizes)[0, 0]
+        minima = _cover_minima(blocks, present, level)
+        need2 = has & (minima[-1][0] < 1)
+        x2 = _choose(blocks, minima, self_rank, n_ranks, depths)[0]
         x2 = jnp.where(need2, x2, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x2), -1, blk) for blk in blocks]
         blocks[-1] = jnp.where(need2, x2, blocks[-1])
 
-        grids = [jax.lax.dynamic_update_slice(g, blk, st) for g, blk, st in zip(grids, blocks, starts)]
+        grids = [jax.lax.dynamic_update_slice(g, blk.reshape(sz), st)
+                 for g, blk, sz, st in zip(grids, blocks, sizes, starts)]
         top = grids[-1].ravel()
-        grids[-1] = top.at[s].set(jnp.where(has, x1, top[s])).reshape(rows, cols)
-        flat = inside.ravel()
-        flat = flat.at[lj * cols + li].add(-has.astype(jnp.int32))
-        flat = flat.at[s].set(jnp.where(has, 1, flat[s]))
+        q = perm[s]
+        grids[-1] = top.at[q].set(jnp.where(has, x1, top[q])).reshape(grids[-1].shape)
+        inside = inside.at[lf].add(-has.astype(jnp.int32))
+        inside = inside.at[s].set(jnp.where(has, 1, inside[s]))
         lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
-        lender = lender.at[s].set(jnp.where(has, lj * cols + li, lender[s]))
+        lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
         second = second.at[s].set(jnp.where(need2, x2, second[s]))
-        return grids, flat.reshape(rows, cols), jnp.where(active, s + 1, cells), lent, lender, second
+        return grids, inside, jnp.where(active, s + 1, cells), lent, lender, second
 
     def cond(carry):
         return (orphan & (index >= carry[2])).any()
@@ -317,29 +364,35 @@ def recover(tables: Tables, failed: jax.Array) -> tuple[Outcome, Trace]:
     # Lowest covering level per leaf, top-down.
     leaf_level = jnp.where(occupant[L - 1] >= 0, L, 0)
     for lv in range(L - 1, 0, -1):
-        leaf_level = jnp.where(occupant[lv - 1] >= 0, lv, _spread(leaf_level, 2))
+        leaf_level = jnp.where(occupant[lv - 1] >= 0, lv, _spread(leaf_level, 1))
     deployed = tables.exists[0]
-    leaf_level = jnp.where(deployed, leaf_level, 0)
+    leaf_level = jnp.where(deployed, leaf_level, 0).astype(jnp.int32)
     covered = leaf_level > 0
     quality = jnp.where(covered, jnp.left_shift(1, jnp.maximum(L - leaf_level, 0)), 0)
     counts = jnp.stack([(o >= 0).sum() for o in occupant]).astype(jnp.int32)
     used = jnp.where(counts > 0, jnp.arange(1, L + 1), 0).max()
-    moves = jnp.stack(
-        [
-            sum((p >= 0).sum() for p in promoted) if promoted else 0,
-            sum((x >= 0).sum() for x in lent) if lent else 0,
-            sum((x >= 0).sum() for x in second) if second else 0,
-        ]
-    ).astype(jnp.int32)
+    total = lambda grids: sum((g >= 0).sum() for g in grids) if grids else 0  # noqa: E731
     outcome = Outcome(
         success=~(deployed & ~covered).any(),
         n_failed=failed.sum().astype(jnp.int32),
         levels=counts,
         top_level=jnp.maximum(used, 1).astype(jnp.int32),
-        moves=moves,
+        moves=jnp.stack([total(promoted), total(lent), total(second)]).astype(jnp.int32),
         covered_weight=(tables.weight * covered).sum(),
         quality_weight=(tables.weight * quality).sum(),
-        leaf_level=leaf_level.astype(jnp.int32),
+        leaf_level=leaf_level,
     )
-    trace = Trace(tuple(occupant), tuple(promoted), tuple(lent), tuple(lender), tuple(second))
+
+    def grid(x, level):
+        scale = 2 ** (L + 1 - level)
+        shape = (tables.roots[0] * scale, tables.roots[1] * scale)
+        return _row_major(x, tables.to_quad[level - 1]).reshape(shape)
+
+    trace = Trace(
+        occupant=tuple(grid(o, lv) for lv, o in enumerate(occupant, start=1)),
+        promoted=tuple(grid(p, lv) for lv, p in enumerate(promoted, start=2)),
+        lent=tuple(lent),
+        lender=tuple(lender),
+        lender_promoted=tuple(second),
+    )
     return outcome, trace

@@ -103,10 +103,11 @@ def _describe(packing: Packing, tables: Tables, mask, outcome, trace) -> Scenari
             level[int(grid[j, i])] = lv
             cell[int(grid[j, i])] = (int(i), int(j))
     for u, (lv, c) in where.items():  # the replayed moves must land where the engine says
-        assert (level[u], cell[u]) == (lv, c), f"trace of UAV {u} is inconsistent"
+        if (level[u], cell[u]) != (lv, c):
+            raise RuntimeError(f"the engine's trace of UAV {u} is inconsistent")
 
-    leaf_level = outcome.leaf_level
-    uncovered = [u for u, (i, j) in enumerate(leaf_ij) if leaf_level[j, i] == 0]
+    leaf_level = np.asarray(outcome.leaf_level).ravel()[np.asarray(tables.leaf_pos)]
+    uncovered = [u for u in range(n) if leaf_level[u] == 0]
     total = tables.total_weight
     return Scenario(
         failed=[int(u) for u in np.nonzero(mask)[0]],
