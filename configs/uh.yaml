@@ -18,3 +18,14 @@ sweep:
   param: failures.k
   values: [0, 5, 10, 15, 19, 25, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120, 130, 140, 150]
 run: {trials: 10000, seed: 0}
+# The CI gate (mcres check): claims that hold for the paper's 19-loss scenario with margin
+# (measured at 10,000 trials, seed 0: success 1.0, QoC mean 0.886, QoC loss p95 0.127, no
+# trial above level 2; at k = 100: success 1.0, no trial reaches level 4).
+expect:
+  - {metric: success_rate, op: ">=", value: 0.99}
+  - {metric: qoc_mean, op: ">=", value: 0.85}
+  - {metric: qoc_loss_p95, op: "<=", value: 0.15}
+  - {metric: coverage_mean, op: ">=", value: 0.999}
+  - {metric: top_level_share.3, op: "<=", value: 0.05}
+  - {metric: success_rate, op: ">=", value: 0.99, at: 100}
+  - {metric: top_level_share.4, op: "<=", value: 0.05, at: 100}

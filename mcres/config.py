@@ -20,6 +20,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 GRAVITY = 9.80665  # m/s^2
 
@@ -138,6 +139,20 @@ class Run(_Model):
     chunk_size: int = Field(4096, ge=1, le=1 << 20)
 
 
+class Expectation(_Model):
+    """One claim of ``mcres check``: ``metric op value`` at one point, with this confidence.
+
+    ``metric`` is a name of :data:`mcres.check.METRICS`, with ``.<level>`` for the per-level
+    ones (``level_mean.2``); ``at`` is a sweep value (absent: the headline setting).
+    """
+
+    metric: str
+    op: Literal[">=", "<="]
+    value: FiniteFloat
+    confidence: float = Field(0.95, gt=0, lt=1)
+    at: FiniteFloat | None = None
+
+
 class Config(_Model):
     name: str = Field("run", pattern=r"^[A-Za-z0-9_.-]+$")
     area: Area
@@ -146,6 +161,7 @@ class Config(_Model):
     failures: Failures
     sweep: Sweep | None = None
     run: Run = Run()
+    expect: list[Expectation] = []
 
     @field_validator("failures", mode="before")
     @classmethod
@@ -172,6 +188,24 @@ class Config(_Model):
                 type(self.failures).model_validate(point)
             except ValidationError as err:
                 raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
+        return self
+
+    @model_validator(mode="after")
+    def _expectations_fit(self) -> "Config":
+        if not self.expect:
+            return self
+        from .check import expectation_problems  # the metric registry lives with the gate
+
+        problems = expectation_problems(self)
+        if problems:
+            # A ValidationError keeps each problem's location (expect.0.metric); a ValueError
+            # raised here would be reported at the top level of the config.
+            raise ValidationError.from_exception_data(type(self).__name__, [
+                InitErrorDetails(type=PydanticCustomError("value_error", "{problem}",
+                                                          {"problem": problem}),
+                                 loc=("expect", k, key), input=getattr(self.expect[k], key))
+                for k, key, problem in problems
+            ])
         return self
 
     def failure_points(self) -> list[BaseModel]:

@@ -1,0 +1,454 @@
+"""``mcres check``: the statistical pass/fail gate for CI (SPEC 7, issue 4).
+
+A config's ``expect:`` list makes claims such as ``success_rate >= 0.99`` at a point (the
+headline setting or one sweep value). The gate simulates only the points the claims name and
+gives each claim a verdict from a one-sided confidence bound at the claim's confidence ``c``:
+
+- for ``>= v``: PASS iff the lower bound is ``>= v``, FAIL iff the upper bound is ``< v``;
+- for ``<= v``: PASS iff the upper bound is ``<= v``, FAIL iff the lower bound is ``> v``;
+- INCONCLUSIVE otherwise (more trials would decide it).
+
+Each bound alone holds with probability ``c``, so a claim that is false passes with
+probability at most ``1 - c`` (and a true one fails with at most ``1 - c``). Proportions use
+Clopper-Pearson bounds and quantiles the order-statistic (binomial) bound over the histogram,
+widened to the bin edges; both hold exactly. Means use a normal (CLT) bound from the sums of
+squares, which holds only approximately, and gives zero width where every trial had the same
+value (coverage 1 in every trial): for rare events, claim a proportion instead.
+
+Sequential mode (``until_decided``) looks at the totals after a fixed doubling schedule of trial
+counts and stops at the first look where every claim is decided; each of the ``K`` looks uses
+``alpha / K`` (Bonferroni), so the error over all looks stays within ``alpha = 1 - c``. Trials
+are keyed by index, so the totals at ``2n`` trials are those of a single run of ``2n``.
+
+The verdict arithmetic (``*_bounds``, :func:`verdict`, :func:`schedule`) is pure functions of
+counts, so it can be tested on synthetic data without the engine.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy import stats
+
+from .config import Config, ConfigError
+
+PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
+
+#: ``mcres check`` exit codes: all pass, any fails, none fails but some are undecided.
+EXIT_CODES = {PASS: 0, FAIL: 1, INCONCLUSIVE: 3}
+
+
+# --- bounds and verdicts (pure functions of counts) --------------------------------------
+
+
+def proportion_bounds(count, trials, confidence: float):
+    """One-sided Clopper-Pearson bounds ``(low, high)`` on a binomial proportion.
+
+    Each bound alone holds with probability at least ``confidence``; together they are the
+    two-sided exact interval at ``2 * confidence - 1``. Works elementwise on arrays.
+    """
+    k, n = np.asarray(count, dtype=float), np.asarray(trials, dtype=float)
+    alpha = 1.0 - confidence
+    with np.errstate(invalid="ignore", divide="ignore"):
+        low = np.where(k > 0, stats.beta.ppf(alpha, k, n - k + 1), 0.0)
+        high = np.where(k < n, stats.beta.ppf(1.0 - alpha, k + 1, n - k), 1.0)
+    return low, high
+
+
+def mean_bounds(total: float, total_sq: float, trials: int, confidence: float,
+                lowest: float, highest: float) -> tuple[float, float]:
+    """One-sided normal (CLT) bounds on a mean from the sum and sum of squares of its samples.
+
+    ``mean -/+ z_c * s / sqrt(n)`` with the sample variance ``s^2``, clipped to the values the
+    quantity can take, ``[lowest, highest]`` (a single trial gives the whole range).
+    """
+    mean = total / trials
+    if trials < 2:
+        return lowest, highest
+    variance = max(0.0, (total_sq - trials * mean**2) / (trials - 1))  # rounding can go below 0
+    half = stats.norm.ppf(confidence) * math.sqrt(variance / trials)
+    return max(lowest, mean - half), min(highest, mean + half)
+
+
+def quantile_bounds(hist: np.ndarray, q: float, confidence: float, lower_edges: np.ndarray,
+                    upper_edges: np.ndarray) -> tuple[float, float, float]:
+    """Estimate and one-sided order-statistic bounds on the ``q``-quantile of binned samples.
+
+    With ``n`` samples, the ``r``-th smallest is at most the true quantile with probability
+    ``P(Binomial(n, q) >= r)`` and the ``s``-th smallest at least it with probability
+    ``P(Binomial(n, q) <= s - 1)``, for any distribution; ``r`` is the largest and ``s`` the
+    smallest rank that reach ``confidence``. An order statistic is known only to its bin, so the
+    low bound is the lower edge of its bin and the high bound the upper edge; where no rank
+    reaches ``confidence``, the bound is the first lower or last upper edge. The estimate is the
+    upper edge of the bin of rank ``ceil(q n)``.
+    """
+    n = int(hist.sum())
+    cumulative = np.cumsum(hist)
+    bin_of = lambda rank: int(np.searchsorted(cumulative, rank))  # noqa: E731 (1-based rank)
+    estimate = float(upper_edges[bin_of(max(1, math.ceil(q * n)))])
+    # r: largest rank with P(X >= r) >= c; s: smallest rank with P(X <= s - 1) >= c.
+    r = int(stats.binom.ppf(1.0 - confidence, n, q))
+    while r > 0 and stats.binom.sf(r - 1, n, q) < confidence:
+        r -= 1
+    while r < n and stats.binom.sf(r, n, q) >= confidence:
+        r += 1
+    s = max(1, int(stats.binom.ppf(confidence, n, q)))
+    while s > 1 and stats.binom.cdf(s - 2, n, q) >= confidence:
+        s -= 1
+    while s <= n and stats.binom.cdf(s - 1, n, q) < confidence:
+        s += 1
+    low = float(lower_edges[bin_of(r)]) if r >= 1 else float(lower_edges[0])
+    high = float(upper_edges[bin_of(s)]) if s <= n else float(upper_edges[-1])
+    return estimate, low, high
+
+
+def verdict(op: str, value, low, high):
+    """PASS, FAIL or INCONCLUSIVE for ``quantity op value`` given its bounds (elementwise)."""
+    if op == ">=":
+        passed, failed = np.asarray(low) >= value, np.asarray(high) < value
+    elif op == "<=":
+        passed, failed = np.asarray(high) <= value, np.asarray(low) > value
+    else:
+        raise ValueError(f"op must be '>=' or '<=', got {op!r}")
+    out = np.where(passed, PASS, np.where(failed, FAIL, INCONCLUSIVE))
+    return str(out) if out.ndim == 0 else out
+
+
+def schedule(first: int, max_trials: int) -> list[int]:
+    """The looks of the sequential mode: ``first``, doubling, the last exactly ``max_trials``."""
+    looks = [first]
+    while looks[-1] < max_trials:
+        looks.append(min(2 * looks[-1], max_trials))
+    return looks
+
+
+def look_confidence(confidence: float, looks: int) -> float:
+    """The confidence each of ``looks`` looks uses so that the error over all stays ``1 - c``."""
+    return 1.0 - (1.0 - confidence) / looks
+
+
+# --- metrics -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Bounds:
+    estimate: float
+    low: float
+    high: float
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A quantity the gate can judge: ``bounds(acc, tables, level, confidence) -> Bounds``."""
+
+    bounds: Callable
+    per_level: bool = False  # named ``name.<level>``, level 1..L
+    description: str = ""
+
+
+def _proportion(count: int, n: int, confidence: float) -> Bounds:
+    low, high = proportion_bounds(count, n, confidence)
+    return Bounds(count / n, float(low), float(high))
+
+
+def _mean(total: float, total_sq: float, n: int, confidence: float, highest: float) -> Bounds:
+    return Bounds(total / n, *mean_bounds(total, total_sq, n, confidence, 0.0, highest))
+
+
+def _qoc_mean(acc, tables, level, confidence):
+    scale = tables.total_weight * 2 ** (tables.levels - 1)
+    return _mean(acc.quality_weight / scale, acc.qoc_sq, acc.trials, confidence, 1.0)
+
+
+def _coverage_mean(acc, tables, level, confidence):
+    return _mean(acc.covered_weight / tables.total_weight, acc.coverage_sq, acc.trials,
+                 confidence, 1.0)
+
+
+def _qoc_loss_p95(acc, tables, level, confidence):
+    from .montecarlo import HIST_BINS
+
+    # QoC bin b holds [b/B, (b+1)/B) (bin B: exactly 1), so QoC loss bin j = B - b holds
+    # ((j-1)/B, j/B] (bin 0: exactly 0).
+    loss_hist = acc.qoc_hist[::-1]
+    j = np.arange(HIST_BINS + 1)
+    return Bounds(*quantile_bounds(loss_hist, 0.95, confidence,
+                                   np.maximum(j - 1, 0) / HIST_BINS, j / HIST_BINS))
+
+
+#: Every metric an expectation can name; adding one is one entry here.
+METRICS: dict[str, Metric] = {
+    "success_rate": Metric(
+        lambda acc, tables, level, c: _proportion(acc.success, acc.trials, c),
+        description="share of trials that end in full coverage"),
+    "qoc_mean": Metric(_qoc_mean, description="mean quality of coverage"),
+    "qoc_loss_p95": Metric(_qoc_loss_p95, description="95th percentile of QoC loss"),
+    "coverage_mean": Metric(_coverage_mean, description="mean covered fraction of the area"),
+    "level_mean": Metric(
+        lambda acc, tables, level, c: _mean(float(acc.level_count[level - 1]),
+                                            float(acc.level_sq[level - 1]), acc.trials, c,
+                                            float(tables.n)),
+        per_level=True, description="mean number of UAVs at level l"),
+    "top_level_share": Metric(
+        lambda acc, tables, level, c: _proportion(int(acc.top_level[level - 1:].sum()),
+                                                  acc.trials, c),
+        per_level=True, description="share of trials whose highest level is l or more"),
+}
+
+
+def parse_metric(name: str, levels: int) -> tuple[Metric, int | None]:
+    """The metric and level an expectation names; ConfigError (field ``metric``) if unknown."""
+    base, dot, suffix = name.partition(".")
+    metric = METRICS.get(base)
+    known = ", ".join(f"{k}.<level>" if m.per_level else k for k, m in METRICS.items())
+    if metric is None:
+        raise ConfigError("metric", f"unknown metric {name!r} (known: {known})")
+    if not metric.per_level:
+        if dot:
+            raise ConfigError("metric", f"{base} takes no level, got {name!r}")
+        return metric, None
+    if not suffix.isdigit() or not 1 <= int(suffix) <= levels:
+        raise ConfigError("metric", f"{base} needs a level 1..{levels}, as in {base}.2; "
+                                    f"got {name!r}")
+    return metric, int(suffix)
+
+
+def point_index(config: Config, at: float | None) -> int:
+    """The index in ``config.failure_points()`` of an expectation's ``at`` (0: headline)."""
+    if at is None:
+        return 0
+    if config.sweep is None:
+        raise ConfigError("at", f"at = {at:g} names a sweep value, but the config has no sweep")
+    if at not in config.sweep.values:
+        values = ", ".join(f"{v:g}" for v in config.sweep.values)
+        raise ConfigError("at", f"{at:g} is not one of the sweep values ({values})")
+    return 1 + config.sweep.values.index(at)
+
+
+def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
+    """``(index, field, problem)`` for every expectation the config cannot judge."""
+    problems = []
+    for k, e in enumerate(config.expect):
+        try:
+            parse_metric(e.metric, config.packing.levels)
+        except ConfigError as err:
+            problems.append((k, "metric", err.problem))
+        try:
+            point_index(config, e.at)
+        except ConfigError as err:
+            problems.append((k, "at", err.problem))
+    return problems
+
+
+# --- running the gate --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One expectation's outcome at the look the gate stopped at."""
+
+    metric: str
+    op: str
+    value: float
+    confidence: float  # the expectation's
+    at: float | None
+    point: dict  # the failure setting it was judged at
+    trials: int
+    look_confidence: float  # the confidence of each bound at that look (Bonferroni-adjusted)
+    estimate: float
+    low: float
+    high: float
+    verdict: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.metric} {self.op} {self.value:g}"
+
+
+@dataclass
+class CheckResult:
+    config: Config
+    verdicts: list[Verdict]
+    seed: int
+    trials: int  # per point, at the look the gate stopped at
+    looks: list[int]  # the fixed schedule (one entry without the sequential mode)
+    sequential: bool
+    wall_s: float
+
+    @property
+    def outcome(self) -> str:
+        found = {v.verdict for v in self.verdicts}
+        return FAIL if FAIL in found else INCONCLUSIVE if INCONCLUSIVE in found else PASS
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.outcome]
+
+    def document(self) -> dict:
+        """The machine-readable verdicts of ``mcres check --json``."""
+        from . import __version__
+
+        return {
+            "mcres": __version__,
+            "config": self.config.name,
+            "seed": self.seed,
+            "trials": self.trials,
+            "sequential": {"looks": self.looks, "max_trials": self.looks[-1]}
+            if self.sequential else None,
+            "outcome": self.outcome,
+            "exit_code": self.exit_code,
+            "wall_s": round(self.wall_s, 3),
+            "verdicts": [asdict(v) for v in self.verdicts],
+        }
+
+
+def check(config: Config, trials: int | None = None, seed: int | None = None,
+          until_decided: bool = False, max_trials: int | None = None) -> CheckResult:
+    """Judge ``config.expect``: ``trials`` per point (default ``run.trials``), or in the
+    sequential mode looks from ``trials`` doubling up to ``max_trials``."""
+    if not config.expect:
+        raise ConfigError("expect", "the config has no expectations to check; add an expect: "
+                                    "list (metric, op, value, confidence, at)")
+    problems = expectation_problems(config)
+    if problems:
+        k, key, problem = problems[0]
+        raise ConfigError(f"expect.{k}.{key}", problem)
+    if until_decided and max_trials is None:
+        raise ConfigError("--max-trials", "is required with --until-decided")
+    if max_trials is not None and not until_decided:
+        raise ConfigError("--max-trials", "only applies with --until-decided")
+    config = config.with_run(trials=trials, seed=seed)
+    first, seed = config.run.trials, config.run.seed
+    if until_decided and max_trials < first:
+        raise ConfigError("--max-trials", f"must be at least the first look's {first} trials, "
+                                          f"got {max_trials}")
+    looks = schedule(first, max_trials) if until_decided else [first]
+
+    from .montecarlo import Simulator
+    from .scenario import Planner
+
+    start = time.perf_counter()
+    simulator = Simulator(Planner(config), chunk_size=min(config.run.chunk_size, first))
+    index = [point_index(config, e.at) for e in config.expect]
+    metrics = [parse_metric(e.metric, config.packing.levels) for e in config.expect]
+    points = [simulator.points[i] for i in index]
+    # One accumulator per failure setting: the headline repeated as a sweep value runs once.
+    runs = {}
+    for i, point in zip(index, points):
+        runs.setdefault(point, (i, _empty_accumulator(simulator)))
+
+    for n in looks:
+        for i, acc in runs.values():
+            extend(simulator, acc, i, n, seed)
+        verdicts = []
+        for e, (metric, level), point in zip(config.expect, metrics, points):
+            c = look_confidence(e.confidence, len(looks))
+            b = metric.bounds(runs[point][1], simulator.planner.tables, level, c)
+            verdicts.append(Verdict(e.metric, e.op, e.value, e.confidence, e.at,
+                                    point.model_dump(), n, c, b.estimate, b.low, b.high,
+                                    verdict(e.op, e.value, b.low, b.high)))
+        if all(v.verdict != INCONCLUSIVE for v in verdicts):
+            break
+    return CheckResult(config, verdicts, seed, n, looks, until_decided,
+                       time.perf_counter() - start)
+
+
+def _empty_accumulator(simulator):
+    from .montecarlo import Accumulator
+
+    tables = simulator.planner.tables
+    return Accumulator(tables.levels, tables.n)
+
+
+def extend(simulator, acc, index: int, trials: int, seed: int) -> None:
+    """Add trials ``acc.trials .. trials - 1`` of point ``index`` to ``acc``, in place."""
+    simulator.run_point(index, trials, seed, acc=acc)
+
+
+# --- output ------------------------------------------------------------------------------
+
+
+def _where(config: Config, v: Verdict) -> str:
+    if v.at is None:
+        return "headline"
+    return f"{config.sweep.param.split('.', 1)[1]}={v.at:g}"
+
+
+def format_table(result: CheckResult) -> str:
+    """The terminal table: one row per expectation, then a summary line."""
+    header = ("expectation", "at", "estimate", "bounds", "conf", "verdict")
+    rows = [(v.name, _where(result.config, v), f"{v.estimate:.4f}",
+             f"[{v.low:.4f}, {v.high:.4f}]", f"{v.look_confidence:.4g}", v.verdict)
+            for v in result.verdicts]
+    widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip()
+             for row in [header, *rows]]
+    counts = {s: sum(v.verdict == s for v in result.verdicts) for s in EXIT_CODES}
+    how = (f"decided after {result.trials:,} of at most {result.looks[-1]:,} trials per point "
+           f"(looks {', '.join(f'{n:,}' for n in result.looks)})"
+           if result.sequential else f"{result.trials:,} trials per point")
+    lines.append(f"\n{counts[PASS]} pass, {counts[FAIL]} fail, {counts[INCONCLUSIVE]} "
+                 f"inconclusive; {how}, seed {result.seed}; {result.wall_s:.1f} s -> "
+                 f"{result.outcome} (exit {result.exit_code})")
+    return "\n".join(lines)
+
+
+def junit_tree(result: CheckResult) -> ET.ElementTree:
+    """JUnit XML: one testcase per expectation, ``failure`` for FAIL, ``skipped`` for
+    INCONCLUSIVE."""
+    from . import __version__
+
+    counts = {s: sum(v.verdict == s for v in result.verdicts) for s in EXIT_CODES}
+    suites = ET.Element("testsuites")
+    suite = ET.SubElement(suites, "testsuite", {
+        "name": f"mcres check {result.config.name}", "tests": str(len(result.verdicts)),
+        "failures": str(counts[FAIL]), "skipped": str(counts[INCONCLUSIVE]), "errors": "0",
+        "time": f"{result.wall_s:.3f}"})
+    props = ET.SubElement(suite, "properties")
+    for name, value in [("mcres", __version__), ("seed", result.seed), ("trials", result.trials),
+                        ("looks", ",".join(map(str, result.looks)))]:
+        ET.SubElement(props, "property", {"name": name, "value": str(value)})
+    for v in result.verdicts:
+        case = ET.SubElement(suite, "testcase", {
+            "classname": f"mcres.check.{result.config.name}",
+            "name": f"{v.name} at {_where(result.config, v)}", "time": "0"})
+        detail = (f"estimate {v.estimate:.6g}, one-sided bounds at {v.look_confidence:.4g}: "
+                  f"[{v.low:.6g}, {v.high:.6g}], {v.trials} trials")
+        if v.verdict == FAIL:
+            ET.SubElement(case, "failure", {"message": f"{v.name} is false: {detail}",
+                                            "type": "FAIL"})
+        elif v.verdict == INCONCLUSIVE:
+            ET.SubElement(case, "skipped", {"message": f"inconclusive: {detail}; "
+                                                       "more trials would decide it"})
+    return ET.ElementTree(suites)
+
+
+def check_writable(path: str | Path, field: str = "--junit") -> None:
+    """ConfigError now, before any simulating, if ``path`` cannot be written later."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(field, f"{path} is a directory")
+    if not path.parent.is_dir():
+        raise ConfigError(field, f"folder {path.parent} does not exist")
+
+
+def write_junit(result: CheckResult, path: str | Path) -> Path:
+    """Write :func:`junit_tree` to ``path`` atomically (a temporary sibling, then replace)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            junit_tree(result).write(fh, encoding="utf-8", xml_declaration=True)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
