@@ -1,6 +1,6 @@
 """The recovery rules of SPEC section 3 as one pure JAX function of one scenario.
 
-Layout. The state is one int32 array per level holding the id of the active UAV that sits
+Layout. The state is one integer array per level holding the id of the active UAV that sits
 over each cell at that level, or -1. At most one UAV ever sits over a cell at a level (a UAV
 only moves onto an uncovered cell), so this is the whole state, and "the UAVs in cell S" are
 the occupied entries of S's quadtree block on the levels below.
@@ -36,7 +36,9 @@ import numpy as np
 
 from .packing import NEIGHBOUR_OFFSETS, Packing
 
-BIG = 1 << 30  # larger than any key, count or id
+def _big(dtype) -> int:
+    """A sentinel above any key, count or id that fits ``dtype``."""
+    return int(jnp.iinfo(dtype).max) // 2
 
 
 @jax.tree_util.register_dataclass
@@ -45,7 +47,7 @@ class Tables:
     """Static arrays of one packing, as the engine sees them (index ``l-1`` is level ``l``)."""
 
     exists: tuple  # per level: bool quadtree-major array, the cell holds a deployed leaf
-    leaf_id: jax.Array  # level-1 array: int32 UAV id over each leaf, -1 where no leaf
+    leaf_id: jax.Array  # level-1 array: UAV id over each leaf, -1 where no leaf (``dtype``)
     leaf_pos: jax.Array  # (n,) int32 flat level-1 index of every UAV's leaf
     weight: jax.Array  # level-1 array: int32 leaf weight in units of leaf_side^2 / weight_unit
     self_rank: tuple  # per level l >= 2, per level lv <= l: (4,)*(l-lv) + (1,) distance rank of
@@ -60,6 +62,7 @@ class Tables:
     n: int = field(metadata=dict(static=True))
     n_ranks: tuple = field(metadata=dict(static=True))  # per level l >= 2: ranks are < n_ranks
     weight_unit: int = field(metadata=dict(static=True))
+    dtype: str = field(metadata=dict(static=True))  # of ids, counts and keys: int16 when they fit
     total_weight: int = field(metadata=dict(static=True))
 
 
@@ -159,15 +162,19 @@ def build_tables(packing: Packing) -> Tables:
     lend_rank, self_rank, n_ranks = [], [], []
     for level in range(2, levels + 1):
         ranks, count = _rank_tables(level)
-        lend_rank.append(tuple(jnp.asarray(ranks[lv][1:]) for lv in range(1, level + 1)))
-        self_rank.append(tuple(jnp.asarray(ranks[lv][0]) for lv in range(1, level + 1)))
+        lend_rank.append(tuple(ranks[lv][1:] for lv in range(1, level + 1)))
+        self_rank.append(tuple(ranks[lv][0] for lv in range(1, level + 1)))
         n_ranks.append(count)
 
+    # 16-bit ids, counts and keys halve the memory the engine streams through, when they fit.
+    dtype = np.int16 if max(n, 2 * max(n_ranks, default=0)) < _big(np.int16) else np.int32
+    lend_rank = [tuple(jnp.asarray(r.astype(dtype)) for r in level) for level in lend_rank]
+    self_rank = [tuple(jnp.asarray(r.astype(dtype)) for r in level) for level in self_rank]
     leaf_rm = ij[:, 1] * leaf_index.shape[1] + ij[:, 0]
     centers = packing.centers(1) - packing.origin
     return Tables(
         exists=tuple(jnp.asarray(quad(e, lv)) for lv, e in enumerate(exists, start=1)),
-        leaf_id=jnp.asarray(quad(leaf_index.astype(np.int32), 1)),
+        leaf_id=jnp.asarray(quad(leaf_index.astype(dtype), 1)),
         leaf_pos=jnp.asarray(to_quad[0][leaf_rm].astype(np.int32)),
         weight=jnp.asarray(quad(weight, 1)),
         self_rank=tuple(self_rank),
@@ -181,6 +188,7 @@ def build_tables(packing: Packing) -> Tables:
         n_ranks=tuple(n_ranks),
         weight_unit=unit,
         total_weight=int(w.sum()),
+        dtype=np.dtype(dtype).name,
     )
 
 
@@ -206,33 +214,35 @@ def _fold(grids: list, depths: list, reduce, combine) -> jax.Array:
 
 
 def _cover_minima(occupant: list, exists: list, top: int) -> list:
-    """For levels 1..top: per cell, the least cover count over its deployed leaves (BIG if none).
+    """For levels 1..top: per cell, the least cover count over its deployed leaves (the sentinel if none).
 
     Cover counts come from the UAVs on levels 1..top; nothing sits higher while level ``top``
     is being processed.
     """
-    count = (occupant[top - 1] >= 0).astype(jnp.int32)
+    dtype = occupant[0].dtype
+    count = (occupant[top - 1] >= 0).astype(dtype)
     for lv in range(top - 1, 0, -1):
-        count = (occupant[lv - 1] >= 0) + _spread(count, 1)
-    minima = [jnp.where(exists[0], count, BIG)]
+        count = (occupant[lv - 1] >= 0).astype(dtype) + _spread(count, 1)
+    minima = [jnp.where(exists[0], count, _big(dtype))]
     for _ in range(2, top + 1):
         minima.append(_block(minima[-1], 1, jnp.min))
     return minima
 
 
 def _choose(occupant: list, minima: list, ranks: list, n_ranks: int, depths: list) -> jax.Array:
-    """Rule C over blocks: per block, the id of the free-first, nearest, lowest-id UAV (BIG if none).
+    """Rule C over blocks: per block, the id of the free-first, nearest, lowest-id UAV (the sentinel if none).
 
     ``occupant[k]``, ``minima[k]`` and ``ranks[k]`` (broadcastable) are arrays of one level each,
     ``depths[k]`` levels below the blocks' level. A UAV is free when every leaf under it is
     covered twice.
     """
+    big = _big(occupant[0].dtype)
     keys = [
-        jnp.where(occ >= 0, jnp.where(m >= 2, 0, n_ranks) + r, BIG)
+        jnp.where(occ >= 0, jnp.where(m >= 2, 0, n_ranks) + r, big)
         for occ, m, r in zip(occupant, minima, ranks)
     ]
     best = _fold(keys, depths, jnp.min, jnp.minimum)
-    ids = [jnp.where(k == _spread(best, d), occ, BIG) for k, occ, d in zip(keys, occupant, depths)]
+    ids = [jnp.where(k == _spread(best, d), occ, big) for k, occ, d in zip(keys, occupant, depths)]
     return _fold(ids, depths, jnp.min, jnp.minimum)
 
 
@@ -254,7 +264,7 @@ def _promote(tables: Tables, occupant: list, level: int):
     minima = _cover_minima(below, tables.exists, level - 1)
     covered = _block(minima[-1], 1, jnp.min) >= 1  # nothing sits on `level` yet
     depths = [level - lv for lv in range(1, level)]
-    inside = _fold([(o >= 0).astype(jnp.int32) for o in below], depths, jnp.sum, jnp.add)
+    inside = _fold([(o >= 0).astype(o.dtype) for o in below], depths, jnp.sum, jnp.add)
     need = ~covered & (inside > 0)
     # Rank tables are per slot of a block; the same for every block, so they broadcast.
     ranks = [
@@ -287,7 +297,8 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     n_ranks = tables.n_ranks[level - 2]
     lend_rank = tables.lend_rank[level - 2]
     self_rank = list(tables.self_rank[level - 2])
-    none = jnp.full((cells,), -1, jnp.int32)
+    dtype = occupant[0].dtype
+    none = jnp.full((cells,), -1, dtype)
 
     def body(carry):
         grids, inside, start, lent, lender, second = carry
@@ -329,7 +340,7 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
         top = grids[-1].ravel()
         q = perm[s]
         grids[-1] = top.at[q].set(jnp.where(has, x1, top[q])).reshape(grids[-1].shape)
-        inside = inside.at[lf].add(-has.astype(jnp.int32))
+        inside = inside.at[lf].add(-has.astype(dtype))
         inside = inside.at[s].set(jnp.where(has, 1, inside[s]))
         lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
         lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
@@ -339,7 +350,7 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     def cond(carry):
         return (orphan & (index >= carry[2])).any()
 
-    carry = (occupant[:level], inside, jnp.int32(0), none, none, none)
+    carry = (occupant[:level], inside, jnp.int32(0), none, jnp.full((cells,), -1, jnp.int32), none)
     grids, _, _, lent, lender, second = jax.lax.while_loop(cond, body, carry)
     return list(grids) + occupant[level:], lent, lender, second
 
@@ -350,7 +361,7 @@ def recover(tables: Tables, failed: jax.Array) -> tuple[Outcome, Trace]:
     alive = (tables.leaf_id >= 0) & ~failed[jnp.clip(tables.leaf_id, 0, tables.n - 1)]
     occupant = [jnp.where(alive, tables.leaf_id, -1)]
     for level in range(2, L + 1):
-        occupant.append(jnp.full(tables.exists[level - 1].shape, -1, jnp.int32))
+        occupant.append(jnp.full(tables.exists[level - 1].shape, -1, tables.leaf_id.dtype))
 
     promoted, lent, lender, second = [], [], [], []
     for level in range(2, L + 1):
