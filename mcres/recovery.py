@@ -289,6 +289,13 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     cells = rows * cols
     perm = tables.to_quad[level - 1]
     orphan, inside = _row_major(orphan, perm), _row_major(inside, perm)
+    # Lenders only lose UAVs during this step, so an orphan with no neighbour holding two or
+    # more UAVs now never gets one: the loop visits only the orphans that can borrow.
+    padded = jnp.pad(inside.reshape(rows, cols), 1)
+    can_lend = jnp.zeros((rows, cols), bool)
+    for di, dj in NEIGHBOUR_OFFSETS:
+        can_lend |= padded[1 + dj: 1 + dj + rows, 1 + di: 1 + di + cols] >= 2
+    orphan &= can_lend.ravel()
     address = tables.address[level - 2]
     depths = [level - lv for lv in range(1, level + 1)]
     tail = (1,) * (L + 3 - level)  # the address axes: fixed to the lender
