@@ -48,13 +48,21 @@ def _seed(text: str) -> int:
 
 
 def cmd_run(args) -> int:
-    from .run import simulate, write_run
+    from .run import Checkpoint, checkpoint_path, simulate, write_run
 
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
     out = Path(args.out) if args.out else Path("reports") / config.name
-    result = simulate(config, progress=not args.quiet)
+    checkpoint = checkpoint_path(out)
+    try:
+        result = simulate(config, progress=not args.quiet, checkpoint=checkpoint,
+                          resume=args.resume, checkpoint_every=args.checkpoint_every)
+    except KeyboardInterrupt:
+        print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
+              file=sys.stderr)
+        return 130
     write_run(result, out, report=not args.no_report)
+    Checkpoint(checkpoint, result.config, result.provenance["chunk_size"]).remove()
     if not args.quiet:
         _print_table(result)
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
@@ -247,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder (default reports/<name>/)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and report.pdf")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run from its checkpoint")
+    p.add_argument("--checkpoint-every", type=float, default=5.0, metavar="SECONDS",
+                   help="how often to save the checkpoint (default 5)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("plan", help="the square packing")

@@ -43,8 +43,9 @@ class Accumulator:
     moves: np.ndarray = None  # (3,) by KINDS
     covered_weight: int = 0
     quality_weight: int = 0
-    qoc_sq: float = 0.0  # sum of squared per-trial QoC (for intervals on the mean)
-    coverage_sq: float = 0.0  # sum of squared per-trial coverage
+    quality_sq: int = 0  # sum of squared quality_weight, exact (for intervals on the mean)
+    covered_sq: int = 0  # sum of squared covered_weight, exact
+    total_weight: int = 0  # the weights' unit: coverage = covered_weight / total_weight
     qoc_hist: np.ndarray = None  # (HIST_BINS + 1,)
     coverage_hist: np.ndarray = None
     leaf_uncovered: np.ndarray = None  # (n,) trials that left each leaf uncovered
@@ -76,8 +77,9 @@ class Accumulator:
         quality = rows["quality_weight"].astype(np.int64)
         self.covered_weight += int(covered.sum())
         self.quality_weight += int(quality.sum())
-        self.qoc_sq += float(((quality / (total_weight << (L - 1))) ** 2).sum())
-        self.coverage_sq += float(((covered / total_weight) ** 2).sum())
+        self.quality_sq += _sum_of_squares(quality)
+        self.covered_sq += _sum_of_squares(covered)
+        self.total_weight = total_weight
         self.qoc_hist += np.bincount(quality * HIST_BINS // (total_weight << (L - 1)),
                                      minlength=HIST_BINS + 1)
         self.coverage_hist += np.bincount(covered * HIST_BINS // total_weight,
@@ -85,6 +87,23 @@ class Accumulator:
         self.leaf_uncovered += leaf_uncovered
         self.leaf_high += leaf_high
         self.trace.append((self.trials, self.success))
+
+
+    @property
+    def qoc_sq(self) -> float:
+        """Sum over trials of QoC squared."""
+        return self.quality_sq / (self.total_weight << (self.levels - 1)) ** 2
+
+    @property
+    def coverage_sq(self) -> float:
+        """Sum over trials of coverage squared."""
+        return self.covered_sq / self.total_weight**2
+
+
+def _sum_of_squares(values: np.ndarray) -> int:
+    """Exact sum of squares of values below 2^31, as a Python int (int64 would overflow)."""
+    hi, lo = values >> 16, values & 0xFFFF
+    return (int((hi * hi).sum()) << 32) + (int((hi * lo).sum()) << 17) + int((lo * lo).sum())
 
 
 @dataclass
@@ -167,12 +186,6 @@ class Simulator:
             if progress is not None:
                 progress(valid)
         return acc
-
-    def run(self, trials: int, seed: int, progress=None) -> list[Point]:
-        return [
-            Point(point_params(p), self.run_point(k, trials, seed, progress))
-            for k, p in enumerate(self.points)
-        ]
 
 
 def point_params(point) -> dict:

@@ -25,8 +25,8 @@ import pandas as pd
 import yaml
 
 from . import __version__
-from .config import Config
-from .montecarlo import Accumulator, Point, Simulator
+from .config import Config, ConfigError
+from .montecarlo import Accumulator, Point, Simulator, point_params
 from .scenario import Planner
 from .stats import point_summary
 
@@ -63,16 +63,45 @@ def summary_frame(summary: dict) -> pd.DataFrame:
 
 
 def simulate(config: Config, trials: int | None = None, seed: int | None = None,
-             chunk_size: int | None = None, progress: bool = False) -> RunResult:
-    """Run every point of ``config`` (headline first, then the sweep) and return the totals."""
+             chunk_size: int | None = None, progress: bool = False,
+             checkpoint: Path | None = None, resume: bool = False,
+             checkpoint_every: float = 5.0) -> RunResult:
+    """Run every point of ``config`` (headline first, then the sweep) and return the totals.
+
+    With ``checkpoint``, the totals are saved there every ``checkpoint_every`` seconds and on
+    Ctrl-C; ``resume`` continues from that file. Trials are keyed by index and the chunks
+    keep their boundaries, so a resumed run ends with exactly the totals of an uninterrupted
+    one.
+    """
     config = config.with_run(trials=trials, seed=seed, chunk_size=chunk_size)
     planner = Planner(config)
     simulator = Simulator(planner)
-    total = config.run.trials * len(simulator.points)
-    bar = _progress_bar(total) if progress else None
+    tables = planner.tables
+    points = [Point(point_params(p), Accumulator(tables.levels, tables.n)) for p in simulator.points]
+    saver = Checkpoint(checkpoint, config, simulator.chunk_size) if checkpoint else None
+    if resume and saver is not None:
+        points = saver.load() or points
+    total = config.run.trials * len(points)
+    done = sum(p.acc.trials for p in points)
+    bar = _progress_bar(total, done) if progress else None
+    last_save = time.monotonic()
+
+    def after_chunk(valid: int) -> None:
+        nonlocal last_save
+        if bar is not None:
+            bar.update(valid)
+        if saver is not None and time.monotonic() - last_save >= checkpoint_every:
+            saver.save(points)
+            last_save = time.monotonic()
+
     start = time.perf_counter()
     try:
-        points = simulator.run(config.run.trials, config.run.seed, bar.update if bar else None)
+        for k, point in enumerate(points):
+            simulator.run_point(k, config.run.trials, config.run.seed, after_chunk, acc=point.acc)
+    except KeyboardInterrupt:
+        if saver is not None:
+            saver.save(points)
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -87,43 +116,89 @@ def simulate(config: Config, trials: int | None = None, seed: int | None = None,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "seed": config.run.seed,
         "trials": config.run.trials,
-        "chunk_size": config.run.chunk_size,
+        "chunk_size": simulator.chunk_size,
         "leaves": planner.packing.n_leaves,
+        "resumed_from_trials": done if resume else 0,
         "wall_s": round(wall, 3),
         "compile_s": round(simulator.compile_s or 0.0, 3),
-        "trials_per_s": round(total / wall, 1) if wall > 0 else None,
+        "trials_per_s": round((total - done) / wall, 1) if wall > 0 else None,
     }
     return RunResult(config, planner, points, provenance)
 
 
-def _progress_bar(total: int):
+class Checkpoint:
+    """The totals of an unfinished run, saved atomically, with what they were made from."""
+
+    def __init__(self, path: Path, config: Config, chunk_size: int):
+        self.path = Path(path)
+        made_from = {"config": config.model_dump(mode="json"), "chunk_size": chunk_size}
+        self.fingerprint = json.dumps(made_from, sort_keys=True)
+
+    def save(self, points: list[Point]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        partial = self.path.with_name(self.path.name + f".partial-{os.getpid()}")
+        save_accumulators(partial, points, fingerprint=self.fingerprint)
+        os.replace(partial, self.path)
+
+    def load(self) -> list[Point] | None:
+        """The saved totals, or None when there is no checkpoint to resume."""
+        if not self.path.is_file():
+            return None
+        try:
+            points, fingerprint = load_accumulators(self.path, with_fingerprint=True)
+        except (OSError, ValueError, KeyError) as err:
+            raise ConfigError("--resume", f"cannot read the checkpoint {self.path}: {err}") from None
+        if fingerprint != self.fingerprint:
+            raise ConfigError("--resume", f"the checkpoint {self.path} was made with another "
+                              "config, seed, trial count or chunk size")
+        return points
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def checkpoint_path(out_dir: Path) -> Path:
+    """Where ``mcres run`` keeps the checkpoint of the run folder ``out_dir``."""
+    out_dir = Path(out_dir)
+    return out_dir.parent / f".{out_dir.name}.checkpoint.npz"
+
+
+def _progress_bar(total: int, done: int = 0):
     from tqdm import tqdm
 
     # disable=None: a bar on a terminal, silence in pipes and CI logs.
-    return tqdm(total=total, unit="trial", unit_scale=True, disable=None, leave=False)
+    return tqdm(total=total, initial=done, unit="trial", unit_scale=True, disable=None, leave=False)
 
 
-def save_accumulators(path: Path, points: list[Point]) -> None:
-    arrays = {}
+def save_accumulators(path: Path, points: list[Point], fingerprint: str = "") -> None:
+    """Accumulators as arrays plus one JSON document of the scalars (ints stay exact)."""
+    arrays, scalars = {}, []
     for k, p in enumerate(points):
-        for name, value in vars(p.acc).items():
-            arrays[f"{k}.{name}"] = np.asarray(value)
-        arrays[f"{k}.params"] = np.asarray(json.dumps(p.params))
-    arrays["count"] = np.asarray(len(points))
+        fields = vars(p.acc)
+        for name, value in fields.items():
+            if isinstance(value, np.ndarray):
+                arrays[f"{k}.{name}"] = value
+        scalars.append({
+            "params": p.params,
+            "trace": [list(map(int, row)) for row in p.acc.trace],
+            **{n: v for n, v in fields.items() if n != "trace" and not isinstance(v, np.ndarray)},
+        })
+    arrays["points"] = np.asarray(json.dumps({"points": scalars, "fingerprint": fingerprint}))
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
 
 
-def load_accumulators(path: Path) -> list[Point]:
+def load_accumulators(path: Path, with_fingerprint: bool = False):
     with np.load(path) as data:
+        doc = json.loads(str(data["points"]))
         points = []
-        for k in range(int(data["count"])):
-            fields = {name.split(".", 1)[1]: data[name] for name in data.files
-                      if name.startswith(f"{k}.") and not name.endswith(".params")}
-            scalars = {f: v.item() if v.ndim == 0 else v for f, v in fields.items()}
-            scalars["trace"] = [tuple(map(int, row)) for row in fields["trace"]]
-            points.append(Point(json.loads(str(data[f"{k}.params"])), Accumulator(**scalars)))
-    return points
+        for k, scalars in enumerate(doc["points"]):
+            arrays = {name.split(".", 1)[1]: data[name] for name in data.files
+                      if name.startswith(f"{k}.")}
+            params = scalars.pop("params")
+            scalars["trace"] = [tuple(row) for row in scalars["trace"]]
+            points.append(Point(params, Accumulator(**scalars, **arrays)))
+    return (points, doc["fingerprint"]) if with_fingerprint else points
 
 
 def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
