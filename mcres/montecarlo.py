@@ -114,20 +114,21 @@ class Point:
     acc: Accumulator
 
 
-@partial(jax.jit, static_argnames=("fail", "size"))
+@partial(jax.jit, static_argnames=("fail",))
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
-              start: jax.Array, trials: jax.Array, *, fail: Callable, size: int):
-    """Trials ``start .. start+size-1`` (those ``< trials`` count): per-trial rows, leaf totals.
+              index: jax.Array, trials: jax.Array, *, fail: Callable):
+    """The trials ``index`` (those ``< trials`` count): per-trial rows and per-leaf totals.
 
-    Jitted once per table shapes, failure model and chunk size; every argument but those two
-    is traced, so new seeds, sweep values and configs of the same shape reuse the program.
+    Jitted once per table shapes, failure model and chunk size; every argument but ``fail`` is
+    traced, so new seeds, sweep values and configs of the same shape reuse the program. When
+    ``index`` is sharded over devices, XLA partitions the whole chunk along it.
     """
+    size = index.shape[0]
     def trial(t):
         failed = fail(jax.random.fold_in(key, t), ftables, params)
         outcome, _ = recover(tables, failed)
         return outcome
 
-    index = start + jnp.arange(size, dtype=jnp.int32)
     valid = index < trials
     out = jax.vmap(trial)(index)
     leaf_level = out.leaf_level.reshape(size, -1)[:, tables.leaf_pos]  # (size, n), id order
@@ -142,13 +143,20 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
 class Simulator:
     """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
 
-    def __init__(self, planner: Planner, chunk_size: int | None = None):
+    def __init__(self, planner: Planner, chunk_size: int | None = None, devices: list | None = None):
         self.planner = planner
         config = planner.config
         self.chunk_size = chunk_size or config.run.chunk_size
         if chunk_size is None:
             # A short run need not pad to a full chunk; powers of two bound the recompiles.
             self.chunk_size = min(self.chunk_size, 1 << max(8, (config.run.trials - 1).bit_length()))
+        self.sharding = None
+        if devices is not None and len(devices) > 1:
+            # Shard the trial axis over a 1-D mesh; every device gets an equal slice.
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+            self.sharding = NamedSharding(Mesh(np.asarray(devices), ("trials",)), PartitionSpec("trials"))
+            self.chunk_size = -(-self.chunk_size // len(devices)) * len(devices)
         n = planner.packing.n_leaves
         self.points = config.failure_points()
         for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
@@ -160,21 +168,25 @@ class Simulator:
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
+        trial_index = np.arange(start, start + self.chunk_size, dtype=np.int32)
+        trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
+                       else jnp.asarray(trial_index))
         return run_chunk(self.planner.tables, self.ftables, self.params[index], key,
-                         jnp.int32(start), jnp.int32(trials), fail=self.fail, size=self.chunk_size)
+                         trial_index, jnp.int32(trials), fail=self.fail)
 
     def run_point(self, index: int, trials: int, seed: int, progress=None,
-                  acc: Accumulator | None = None) -> Accumulator:
-        """Trials of sweep point ``index`` (0 = the headline) up to ``trials``.
+                  acc: Accumulator | None = None, first: int | None = None) -> Accumulator:
+        """Trials ``first .. trials-1`` of sweep point ``index`` (0 = the headline).
 
-        With ``acc``, continues it from its ``acc.trials`` in place: trial ``t`` is
-        ``fold_in(key(seed), t)`` whatever the chunking, so extending n trials to 2n gives the
-        totals of one run of 2n.
+        ``first`` defaults to ``acc.trials``: with ``acc``, the run continues it in place.
+        Trial ``t`` is ``fold_in(key(seed), t)`` whatever the chunking, so extending n trials
+        to 2n gives the totals of one run of 2n.
         """
         tables = self.planner.tables
         acc = acc if acc is not None else Accumulator(tables.levels, tables.n)
         key = jax.random.key(seed)
-        for start in range(acc.trials, trials, self.chunk_size):
+        first = acc.trials if first is None else first
+        for start in range(first, trials, self.chunk_size):
             t0 = time.perf_counter()
             rows, uncovered, high = jax.device_get(self.chunk(key, start, trials, index))
             if self.compile_s is None:
