@@ -47,22 +47,63 @@ def _seed(text: str) -> int:
 # --- commands ----------------------------------------------------------------------------
 
 
+def _start_processes(args) -> bool:
+    """Join a multi-process run when asked to; True if this process writes the results."""
+    given = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
+    if not any(given):
+        return True
+    if not all(given):
+        raise ConfigError("--coordinator", "needs --num-processes and --process-id as well")
+    if not 0 <= args.process_id < args.num_processes:
+        raise ConfigError("--process-id", f"must be in 0..{args.num_processes - 1}")
+    import jax
+
+    if jax.config.jax_platforms in (None, "", "cpu"):
+        # CPU processes exchange their totals through gloo collectives.
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    return args.process_id == 0
+
+
+def _devices(text: str | None):
+    """``--devices N|all``: the local JAX devices to shard trials over (None: the default one)."""
+    if text is None:
+        return None
+    import jax
+
+    local = jax.local_devices()
+    if text == "all":
+        return local
+    try:
+        count = int(text)
+    except ValueError:
+        raise ConfigError("--devices", f"expected a number or 'all', got {text!r}") from None
+    if not 1 <= count <= len(local):
+        raise ConfigError("--devices", f"asked for {count}; this process has {len(local)} device(s)")
+    return local[:count]
+
+
 def cmd_run(args) -> int:
     from .run import Checkpoint, checkpoint_path, simulate, write_run
 
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
+    writer = _start_processes(args)
     out = Path(args.out) if args.out else Path("reports") / config.name
-    checkpoint = checkpoint_path(out)
+    checkpoint = checkpoint_path(out) if args.num_processes is None else None
     try:
-        result = simulate(config, progress=not args.quiet, checkpoint=checkpoint,
-                          resume=args.resume, checkpoint_every=args.checkpoint_every)
+        result = simulate(config, progress=not args.quiet and writer, checkpoint=checkpoint,
+                          resume=args.resume, checkpoint_every=args.checkpoint_every,
+                          devices=_devices(args.devices))
     except KeyboardInterrupt:
         print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
               file=sys.stderr)
         return 130
+    if not writer:
+        return 0
     write_run(result, out, report=not args.no_report)
-    Checkpoint(checkpoint, result.config, result.provenance["chunk_size"]).remove()
+    if checkpoint is not None:
+        Checkpoint(checkpoint, result.config, result.provenance["chunk_size"]).remove()
     if not args.quiet:
         _print_table(result)
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
@@ -259,6 +300,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue an interrupted run from its checkpoint")
     p.add_argument("--checkpoint-every", type=float, default=5.0, metavar="SECONDS",
                    help="how often to save the checkpoint (default 5)")
+    p.add_argument("--devices", metavar="N|all", help="shard trials over N local JAX devices")
+    p.add_argument("--coordinator", metavar="HOST:PORT", help="jax.distributed coordinator")
+    p.add_argument("--num-processes", type=_positive, metavar="P")
+    p.add_argument("--process-id", type=int, metavar="I")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("plan", help="the square packing")

@@ -89,6 +89,16 @@ class Accumulator:
         self.trace.append((self.trials, self.success))
 
 
+    def merge(self, later: "Accumulator") -> None:
+        """Add the totals of ``later``, which ran the trial indices right after these."""
+        offset = (self.trials, self.success)
+        for name, value in vars(later).items():
+            if name == "trace":
+                self.trace += [(t + offset[0], s + offset[1]) for t, s in value]
+            elif name not in ("levels", "n_leaves", "total_weight"):
+                setattr(self, name, getattr(self, name) + value)
+        self.total_weight = self.total_weight or later.total_weight
+
     @property
     def qoc_sq(self) -> float:
         """Sum over trials of QoC squared."""

@@ -11,6 +11,7 @@ replaced only when the new one is finished.
 from __future__ import annotations
 
 import datetime as _dt
+import io
 import json
 import os
 import platform
@@ -65,17 +66,23 @@ def summary_frame(summary: dict) -> pd.DataFrame:
 def simulate(config: Config, trials: int | None = None, seed: int | None = None,
              chunk_size: int | None = None, progress: bool = False,
              checkpoint: Path | None = None, resume: bool = False,
-             checkpoint_every: float = 5.0) -> RunResult:
+             checkpoint_every: float = 5.0, devices: list | None = None) -> RunResult:
     """Run every point of ``config`` (headline first, then the sweep) and return the totals.
 
     With ``checkpoint``, the totals are saved there every ``checkpoint_every`` seconds and on
     Ctrl-C; ``resume`` continues from that file. Trials are keyed by index and the chunks
     keep their boundaries, so a resumed run ends with exactly the totals of an uninterrupted
-    one.
+    one. ``devices`` shards each chunk over those local devices. Under
+    ``jax.distributed`` (several processes), each process runs a contiguous, chunk-aligned
+    slice of the trial indices and every process returns the merged totals.
     """
     config = config.with_run(trials=trials, seed=seed, chunk_size=chunk_size)
     planner = Planner(config)
-    simulator = Simulator(planner)
+    simulator = Simulator(planner, devices=devices)
+    if jax.process_count() > 1:
+        if checkpoint is not None or resume:
+            raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
+        return _simulate_distributed(config, planner, simulator)
     tables = planner.tables
     points = [Point(point_params(p), Accumulator(tables.levels, tables.n)) for p in simulator.points]
     saver = Checkpoint(checkpoint, config, simulator.chunk_size) if checkpoint else None
@@ -106,11 +113,18 @@ def simulate(config: Config, trials: int | None = None, seed: int | None = None,
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    provenance = {
+    provenance = _provenance(config, planner, simulator, wall, total - done, done if resume else 0)
+    return RunResult(config, planner, points, provenance)
+
+
+def _provenance(config: Config, planner: Planner, simulator: Simulator, wall: float,
+                trials_run: int, resumed_from: int) -> dict:
+    return {
         "mcres": __version__,
         "jax": jax.__version__,
         "backend": jax.default_backend(),
         "devices": [str(d) for d in jax.devices()],
+        "processes": jax.process_count(),
         "python": platform.python_version(),
         "platform": platform.platform(),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -118,11 +132,46 @@ def simulate(config: Config, trials: int | None = None, seed: int | None = None,
         "trials": config.run.trials,
         "chunk_size": simulator.chunk_size,
         "leaves": planner.packing.n_leaves,
-        "resumed_from_trials": done if resume else 0,
+        "resumed_from_trials": resumed_from,
         "wall_s": round(wall, 3),
         "compile_s": round(simulator.compile_s or 0.0, 3),
-        "trials_per_s": round((total - done) / wall, 1) if wall > 0 else None,
+        "trials_per_s": round(trials_run / wall, 1) if wall > 0 else None,
     }
+
+
+def _simulate_distributed(config: Config, planner: Planner, simulator: Simulator) -> RunResult:
+    from jax.experimental import multihost_utils
+
+    me, count = jax.process_index(), jax.process_count()
+    trials, chunk = config.run.trials, simulator.chunk_size
+    chunks = -(-trials // chunk)
+    lo, hi = chunks * me // count * chunk, min(trials, chunks * (me + 1) // count * chunk)
+    tables = planner.tables
+    start = time.perf_counter()
+    local = []
+    for k, p in enumerate(simulator.points):
+        acc = Accumulator(tables.levels, tables.n)
+        if lo < hi:
+            simulator.run_point(k, hi, config.run.seed, acc=acc, first=lo)
+        local.append(Point(point_params(p), acc))
+    # Every process sends its totals as bytes; the slices are merged in trial order.
+    buffer = io.BytesIO()
+    save_accumulators(buffer, local)
+    mine = np.frombuffer(buffer.getvalue(), dtype=np.uint8)
+    sizes = np.asarray(multihost_utils.process_allgather(np.asarray([mine.size], np.int32))).ravel()
+    padded = np.zeros(int(sizes.max()), np.uint8)
+    padded[: mine.size] = mine
+    gathered = np.asarray(multihost_utils.process_allgather(padded))
+    points = None
+    for size, row in zip(sizes, gathered):
+        theirs = load_accumulators(io.BytesIO(row[: int(size)].tobytes()))
+        if points is None:
+            points = theirs
+        else:
+            for mine_point, their_point in zip(points, theirs):
+                mine_point.acc.merge(their_point.acc)
+    wall = time.perf_counter() - start
+    provenance = _provenance(config, planner, simulator, wall, trials * len(points), 0)
     return RunResult(config, planner, points, provenance)
 
 
@@ -184,6 +233,9 @@ def save_accumulators(path: Path, points: list[Point], fingerprint: str = "") ->
             **{n: v for n, v in fields.items() if n != "trace" and not isinstance(v, np.ndarray)},
         })
     arrays["points"] = np.asarray(json.dumps({"points": scalars, "fingerprint": fingerprint}))
+    if hasattr(path, "write"):
+        np.savez_compressed(path, **arrays)
+        return
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
 
