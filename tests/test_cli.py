@@ -84,7 +84,18 @@ BAD = {
     "NaN": ((AREA, "area: {x: [0, .nan, 100], y: [0, 0, 100]}"), "area.x"),
     "infinite": ((AREA, "area: {x: [0, .inf, 100], y: [0, 0, 100]}"), "area.x"),
     "hole outside": ((AREA, AREA[:-1] + ", holes: [{x: [600, 700, 700], y: [0, 0, 90]}]}"), "area.holes.0"),
+    "holes overlap": ((AREA, AREA[:-1] + ", holes: [{x: [100, 300, 300, 100], y: [100, 100, 300, 300]},"
+                                      " {x: [200, 400, 400, 200], y: [200, 200, 350, 350]}]}"),
+                      "area.holes.1"),
     "r_min": ((VEHICLE, "vehicle: {min_loiter_radius: 0}"), "vehicle.min_loiter_radius"),
+    "too fine": ((VEHICLE, "vehicle: {min_loiter_radius: 0.05, speed: 0.5}"), "min_loiter_radius >="),
+    "bank": ((VEHICLE, "vehicle: {min_loiter_radius: 60, speed: 15, max_bank_deg: 90}"),
+             "vehicle.max_bank_deg"),
+    "climb": ((VEHICLE, "vehicle: {min_loiter_radius: 60, speed: 15, max_climb_deg: 50}"),
+              "vehicle.max_climb_deg"),
+    "enum": ("packing: {leaf_side: huge}", "packing.leaf_side"),
+    "cluster radius": ((FAILURES, "failures: {model: cluster, count: 2, radius: -5}"), "failures.radius"),
+    "sweep value": ("sweep: {param: failures.k, values: [1, -4]}", "sweep"),
     "wrong type": ((VEHICLE, "vehicle: {min_loiter_radius: wide}"), "vehicle.min_loiter_radius"),
     "fov": ((VEHICLE, "vehicle: {min_loiter_radius: 60, speed: 15, fov_deg: 95}"), "vehicle.fov_deg"),
     "turn radius": ((VEHICLE, "vehicle: {min_loiter_radius: 20, speed: 30}"), "turn radius"),
@@ -142,6 +153,9 @@ def test_non_utf8_and_empty_files_exit_2(tmp_path):
     empty.write_text("")
     listing = tmp_path / "list.yaml"
     listing.write_text("- 1\n- 2\n")
-    for path, words in [(binary, "UTF-8"), (empty, "empty"), (listing, "mapping")]:
+    folder = tmp_path / "folder.yaml"
+    folder.mkdir()
+    for path, words in [(binary, "UTF-8"), (empty, "empty"), (listing, "mapping"),
+                        (folder, "directory")]:
         result = mcres("plan", path)
         assert result.returncode == 2 and words in result.stderr, result.stderr
