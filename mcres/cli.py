@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import time
 from pathlib import Path
 
 from .config import ConfigError, load_config
@@ -237,46 +235,26 @@ def cmd_check(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    import jax
-
-    from . import reference
-    from .montecarlo import Simulator, sample_failures
-    from .scenario import Planner
+    from .bench import bench, write_bench
 
     config = load_config(args.config)
-    planner = Planner(config)
-    simulator = Simulator(planner, chunk_size=args.chunk_size)
-    seed, trials = config.run.seed, args.trials
-    key = jax.random.key(seed)
-    t0 = time.perf_counter()
-    jax.block_until_ready(simulator.chunk(key, 0, trials))
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        simulator.run_point(0, trials, seed)
-        times.append(time.perf_counter() - t0)
-    engine = trials / statistics.median(times)
+    scaling = tuple(_ids(args.scaling, "--scaling")) if args.scaling else ()
+    if any(t < 1 for t in scaling):
+        raise ConfigError("--scaling", "trial counts must be at least 1")
+    result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
+                   scaling, args.dubins_pairs, _devices(args.devices))
+    line = result["line"]
+    print(f"engine: {line['engine_trials_per_s']:,.0f} trials/s (median of {args.repeats} x "
+          f"{args.trials:,} trials, chunk {line['chunk_size']}); reference: "
+          f"{line['reference_trials_per_s']:,.1f} trials/s; compile {line['compile_s']:.2f} s")
+    if result["scaling"]:
+        import pandas as pd
 
-    masks = sample_failures(simulator, range(args.reference_sample), seed)
-    t0 = time.perf_counter()
-    for mask in masks:
-        reference.recover(planner.packing, mask.nonzero()[0].tolist())
-    ref = len(masks) / (time.perf_counter() - t0)
-    line = {
-        "engine_trials_per_s": round(engine, 1),
-        "reference_trials_per_s": round(ref, 2),
-        "speedup": round(engine / ref, 1),
-        "compile_s": round(compile_s, 3),
-        "leaves": planner.packing.n_leaves,
-        "trials": trials,
-        "repeats": args.repeats,
-        "chunk_size": simulator.chunk_size,
-        "backend": jax.default_backend(),
-    }
-    print(f"engine: {engine:,.0f} trials/s (median of {args.repeats} x {trials:,} trials, "
-          f"chunk {simulator.chunk_size}); reference: {ref:,.1f} trials/s "
-          f"({len(masks)} scenarios); compile {compile_s:.2f} s")
+        print(pd.DataFrame(result["scaling"]).to_string(index=False))
+    if "dubins_s" in line:
+        print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
+    for path in write_bench(result, config.name):
+        print(f"wrote {path}")
     print(json.dumps(line))
     return 0
 
@@ -344,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=_positive, default=3)
     p.add_argument("--chunk-size", type=_positive)
     p.add_argument("--reference-sample", type=_positive, default=200)
+    p.add_argument("--scaling", metavar="N,N,...", help="also time these trial counts (a table)")
+    p.add_argument("--dubins-pairs", type=int, default=1_000_000,
+                   help="also time Dubins lengths of this many pose pairs (0: skip)")
+    p.add_argument("--devices", metavar="N|all", help="shard trials over N local JAX devices")
     p.set_defaults(func=cmd_bench)
     return parser
 

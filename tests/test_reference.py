@@ -71,7 +71,7 @@ def uid(packing, leaf):
 def covered_leaves(packing, out) -> set[int]:
     """Leaves covered by the outcome's final state, recomputed from level and cell."""
     covered = set()
-    for u, (level, cell) in enumerate(zip(out.level, out.cell)):
+    for level, cell in zip(out.level, out.cell):
         if level == 0:
             continue
         for x, (i, j) in enumerate(leaves_of(packing)):

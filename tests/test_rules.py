@@ -3,7 +3,6 @@
 import random
 from collections import defaultdict
 
-import numpy as np
 import shapely
 
 from mcres.cli import scenario_document

@@ -1,0 +1,114 @@
+"""``mcres bench``: engine throughput against the reference, a scaling table, Dubins speed.
+
+Timings are medians of repeated runs after a warm-up call that compiles; memory is the
+process's peak resident set size so far (``ru_maxrss``), so a flat column means the trial
+count does not grow memory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from . import reference
+from .config import Config
+from .montecarlo import Simulator, sample_failures
+from .scenario import Planner
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
+
+
+def _median_seconds(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def dubins_seconds(pairs: int = 1_000_000, repeats: int = 3) -> float:
+    """Median seconds of one jitted call of ``path_length`` on ``pairs`` random pose pairs."""
+    from .dubins import path_length
+
+    rng = np.random.default_rng(0)
+    q0 = jnp.asarray(rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (pairs, 3)), jnp.float32)
+    q1 = jnp.asarray(rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (pairs, 3)), jnp.float32)
+    fn = jax.jit(path_length)
+    jax.block_until_ready(fn(q0, q1, 70.0))
+    return _median_seconds(lambda: jax.block_until_ready(fn(q0, q1, 70.0)), repeats)
+
+
+def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None = None,
+          reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
+          devices: list | None = None) -> dict:
+    """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
+    planner = Planner(config)
+    simulator = Simulator(planner, chunk_size=chunk_size, devices=devices)
+    seed = config.run.seed
+    key = jax.random.key(seed)
+    t0 = time.perf_counter()
+    jax.block_until_ready(simulator.chunk(key, 0, trials))
+    compile_s = time.perf_counter() - t0
+    engine = trials / _median_seconds(lambda: simulator.run_point(0, trials, seed), repeats)
+
+    masks = sample_failures(simulator, range(reference_sample), seed)
+    t0 = time.perf_counter()
+    for mask in masks:
+        reference.recover(planner.packing, mask.nonzero()[0].tolist())
+    ref = len(masks) / (time.perf_counter() - t0)
+
+    rows = []
+    for count in scaling:
+        seconds = _median_seconds(lambda n=count: simulator.run_point(0, n, seed),
+                                  1 if count > trials else repeats)
+        rows.append({"leaves": planner.packing.n_leaves, "trials": count, "seconds": round(seconds, 3),
+                     "trials_per_s": round(count / seconds, 1),
+                     "leaf_trials_per_s": round(count * planner.packing.n_leaves / seconds),
+                     "peak_rss_mb": round(_peak_mb(), 1)})
+    line = {
+        "engine_trials_per_s": round(engine, 1),
+        "reference_trials_per_s": round(ref, 2),
+        "speedup": round(engine / ref, 1),
+        "compile_s": round(compile_s, 3),
+        "leaves": planner.packing.n_leaves,
+        "trials": trials,
+        "repeats": repeats,
+        "chunk_size": simulator.chunk_size,
+        "leaf_trials_per_s": round(engine * planner.packing.n_leaves),
+        "peak_rss_mb": round(_peak_mb(), 1),
+        "backend": jax.default_backend(),
+        "devices": len(devices) if devices else 1,
+        "cpus": os.cpu_count(),
+    }
+    if dubins_pairs:
+        seconds = dubins_seconds(dubins_pairs)
+        line["dubins_pairs"] = dubins_pairs
+        line["dubins_s"] = round(seconds, 4)
+        line["dubins_pairs_per_s"] = round(dubins_pairs / seconds)
+    return {"line": line, "scaling": rows}
+
+
+def write_bench(result: dict, name: str, folder: Path = Path("reports/bench")) -> list[Path]:
+    """``<name>.json`` (the line and the rows) and ``<name>_scaling.csv``, written atomically."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for path, text in [(folder / f"{name}.json", json.dumps(result, indent=2) + "\n"),
+                       (folder / f"{name}_scaling.csv",
+                        pd.DataFrame(result["scaling"]).to_csv(index=False))]:
+        partial = path.with_name(path.name + f".partial-{os.getpid()}")
+        partial.write_text(text)
+        os.replace(partial, path)
+        paths.append(path)
+    return paths
