@@ -229,13 +229,24 @@ def _cover_minima(occupant: list, exists: list, top: int) -> list:
     return minima
 
 
-def _choose(occupant: list, minima: list, ranks: list, n_ranks: int, depths: list) -> jax.Array:
-    """Rule C over blocks: per block, the id of the free-first, nearest, lowest-id UAV (the sentinel if none).
+def _choose(occupant: list, minima: list, ranks: list, n_ranks: int, depths: list,
+            n: int) -> jax.Array:
+    """Rule C over blocks: per block, the id of the free-first, nearest, lowest-id UAV.
 
     ``occupant[k]``, ``minima[k]`` and ``ranks[k]`` (broadcastable) are arrays of one level each,
-    ``depths[k]`` levels below the blocks' level. A UAV is free when every leaf under it is
-    covered twice.
+    ``depths[k]`` levels below the blocks' level; ``n`` bounds the ids. A UAV is free when every
+    leaf under it is covered twice. Blocks with nobody inside get a sentinel above every id.
     """
+    if 2 * n_ranks * n < _big(np.int32):
+        # (free first, distance rank, id) fits one int32 key: a single reduction decides.
+        big = _big(np.int32)
+        keys = [
+            jnp.where(occ >= 0,
+                      (jnp.where(m >= 2, 0, n_ranks) + r).astype(jnp.int32) * n + occ, big)
+            for occ, m, r in zip(occupant, minima, ranks)
+        ]
+        best = _fold(keys, depths, jnp.min, jnp.minimum)
+        return jnp.where(best < big, best % n, big).astype(occupant[0].dtype)
     big = _big(occupant[0].dtype)
     keys = [
         jnp.where(occ >= 0, jnp.where(m >= 2, 0, n_ranks) + r, big)
@@ -271,7 +282,7 @@ def _promote(tables: Tables, occupant: list, level: int):
         r.reshape(r.shape[:-1] + (1,) * (o.ndim - d))
         for r, o, d in zip(tables.self_rank[level - 2], below, depths)
     ]
-    chosen = _choose(below, minima, ranks, tables.n_ranks[level - 2], depths)
+    chosen = _choose(below, minima, ranks, tables.n_ranks[level - 2], depths, tables.n)
     chosen = jnp.where(need, chosen, -1)
     moved = [jnp.where((o >= 0) & (o == _spread(chosen, d)), -1, o) for o, d in zip(below, depths)]
     occupant = moved + [chosen] + occupant[level:]
@@ -331,13 +342,14 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
         # x1: rule C with the orphan as destination. Inside the lender's block nothing covers
         # from above (levels > `level` are empty).
         ranks = [r[k] for r in lend_rank]
-        x1 = _choose(blocks, _cover_minima(blocks, present, level), ranks, n_ranks, depths)[0]
+        x1 = _choose(blocks, _cover_minima(blocks, present, level), ranks, n_ranks, depths,
+                     tables.n)[0]
         x1 = jnp.where(has, x1, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
         # x2: if the lender is no longer covered, rule C with the lender as destination.
         minima = _cover_minima(blocks, present, level)
         need2 = has & (minima[-1][0] < 1)
-        x2 = _choose(blocks, minima, self_rank, n_ranks, depths)[0]
+        x2 = _choose(blocks, minima, self_rank, n_ranks, depths, tables.n)[0]
         x2 = jnp.where(need2, x2, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x2), -1, blk) for blk in blocks]
         blocks[-1] = jnp.where(need2, x2, blocks[-1])
