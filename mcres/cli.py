@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -22,24 +23,24 @@ def _ids(text: str, field: str) -> list[int]:
     return ids
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+def _whole(low: int, high: int | None = None):
+    """An argparse type: a whole number in ``low..high``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < low or (high is not None and value > high):
+            bound = f"in {low}..{high}" if high is not None else f"at least {low}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if not 0 <= value < 2**32:
-        raise argparse.ArgumentTypeError(f"must be in 0..2^32-1, got {value}")
-    return value
+_positive = _whole(1)
+_seed = _whole(0, 2**32 - 1)
 
 
 # --- commands ----------------------------------------------------------------------------
@@ -63,13 +64,35 @@ def _start_processes(args) -> bool:
     return args.process_id == 0
 
 
+def _use_every_core() -> None:
+    """Give JAX one CPU device per core, unless the user chose a count or a platform.
+
+    XLA runs these small fused loops on one thread; separate devices, each with a shard of
+    the trials, put every core to work. Results do not depend on the device count.
+    """
+    if "JAX_NUM_CPU_DEVICES" in os.environ or os.environ.get("JAX_PLATFORMS", "cpu") != "cpu":
+        return
+    if "device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
+    import jax
+
+    try:
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    except RuntimeError:  # JAX already started in this process (tests, notebooks): keep it
+        pass
+
+
 def _devices(text: str | None):
-    """``--devices N|all``: the local JAX devices to shard trials over (None: the default one)."""
-    if text is None:
-        return None
+    """``--devices N|all``: the local JAX devices to shard trials over.
+
+    By default every local CPU device (see :func:`_use_every_core`); on an accelerator, the
+    default device alone unless asked.
+    """
     import jax
 
     local = jax.local_devices()
+    if text is None:
+        return local if jax.default_backend() == "cpu" and len(local) > 1 else None
     if text == "all":
         return local
     try:
@@ -194,7 +217,7 @@ def cmd_scenario(args) -> int:
         sets = [_ids(line, f"--fail-file line {k}") for k, line in enumerate(lines, 1) if line.strip()]
     else:
         sets = [_ids(args.fail or "", "--fail")]
-    docs = [scenario_document(planner, planner.scenario(s)) for s in sets]
+    docs = [scenario_document(planner, result) for result in planner.scenarios(sets)]
     if args.json:
         print(json.dumps(docs if args.fail_file else docs[0]))
     else:
@@ -332,6 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in ("run", "bench") and getattr(args, "coordinator", None) is None:
+        _use_every_core()
     try:
         return args.func(args)
     except ConfigError as err:

@@ -136,7 +136,7 @@ class Sweep(_Model):
 class Run(_Model):
     trials: int = Field(10_000, ge=1, le=10**12)
     seed: int = Field(0, ge=0, lt=2**32)
-    chunk_size: int = Field(4096, ge=1, le=1 << 20)
+    chunk_size: int = Field(8192, ge=1, le=1 << 20)
 
 
 class Expectation(_Model):

@@ -136,7 +136,7 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     size = index.shape[0]
     def trial(t):
         failed = fail(jax.random.fold_in(key, t), ftables, params)
-        outcome, _ = recover(tables, failed)
+        outcome, _ = recover(tables, failed, trace=False)
         return outcome
 
     valid = index < trials

@@ -292,8 +292,14 @@ def _promote(tables: Tables, occupant: list, level: int):
     return occupant, chosen, orphan, inside
 
 
-def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array):
-    """Step B at ``level``: orphans in cell order borrow from the nearest neighbour with >= 2 UAVs."""
+def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array,
+          record: bool):
+    """Step B at ``level``: orphans in cell order borrow from the nearest neighbour with >= 2 UAVs.
+
+    With ``record``, returns who was lent to each orphan, by whom, and who replaced the
+    lender (flat row-major arrays); without, only the numbers of lends and lender-promotes,
+    which keeps the loop's state small.
+    """
     L = tables.levels
     scale = 2 ** (L + 1 - level)
     rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
@@ -361,21 +367,30 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
         grids[-1] = top.at[q].set(jnp.where(has, x1, top[q])).reshape(grids[-1].shape)
         inside = inside.at[lf].add(-has.astype(dtype))
         inside = inside.at[s].set(jnp.where(has, 1, inside[s]))
-        lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
-        lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
-        second = second.at[s].set(jnp.where(need2, x2, second[s]))
+        if record:
+            lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
+            lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
+            second = second.at[s].set(jnp.where(need2, x2, second[s]))
+        else:
+            lent, second = lent + has, second + need2
         return grids, inside, jnp.where(active, s + 1, cells), lent, lender, second
 
     def cond(carry):
         return (orphan & (index >= carry[2])).any()
 
-    carry = (occupant[:level], inside, jnp.int32(0), none, jnp.full((cells,), -1, jnp.int32), none)
+    if record:
+        carry = (occupant[:level], inside, jnp.int32(0), none, jnp.full((cells,), -1, jnp.int32), none)
+    else:
+        carry = (occupant[:level], inside, jnp.int32(0), jnp.int32(0), jnp.int32(0), jnp.int32(0))
     grids, _, _, lent, lender, second = jax.lax.while_loop(cond, body, carry)
     return list(grids) + occupant[level:], lent, lender, second
 
 
-def recover(tables: Tables, failed: jax.Array) -> tuple[Outcome, Trace]:
-    """Apply SPEC 3 to one scenario; ``failed`` is a bool mask over UAV ids, shape (n,)."""
+def recover(tables: Tables, failed: jax.Array, trace: bool = True) -> tuple[Outcome, Trace | None]:
+    """Apply SPEC 3 to one scenario; ``failed`` is a bool mask over UAV ids, shape (n,).
+
+    ``trace=False`` (the Monte Carlo) skips the per-move records and returns no Trace.
+    """
     L = tables.levels
     alive = (tables.leaf_id >= 0) & ~failed[jnp.clip(tables.leaf_id, 0, tables.n - 1)]
     occupant = [jnp.where(alive, tables.leaf_id, -1)]
@@ -385,7 +400,7 @@ def recover(tables: Tables, failed: jax.Array) -> tuple[Outcome, Trace]:
     promoted, lent, lender, second = [], [], [], []
     for level in range(2, L + 1):
         occupant, chosen, orphan, inside = _promote(tables, occupant, level)
-        occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside)
+        occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace)
         promoted.append(chosen)
         lent.append(x1)
         lender.append(lender_cell)
@@ -402,27 +417,31 @@ def recover(tables: Tables, failed: jax.Array) -> tuple[Outcome, Trace]:
     counts = jnp.stack([(o >= 0).sum() for o in occupant]).astype(jnp.int32)
     used = jnp.where(counts > 0, jnp.arange(1, L + 1), 0).max()
     total = lambda grids: sum((g >= 0).sum() for g in grids) if grids else 0  # noqa: E731
+    count = total if trace else (lambda counts: sum(counts) if counts else 0)
     outcome = Outcome(
         success=~(deployed & ~covered).any(),
         n_failed=failed.sum().astype(jnp.int32),
         levels=counts,
         top_level=jnp.maximum(used, 1).astype(jnp.int32),
-        moves=jnp.stack([total(promoted), total(lent), total(second)]).astype(jnp.int32),
+        moves=jnp.stack([total(promoted), count(lent), count(second)]).astype(jnp.int32),
         covered_weight=(tables.weight * covered).sum(),
         quality_weight=(tables.weight * quality).sum(),
         leaf_level=leaf_level,
     )
+
+    if not trace:
+        return outcome, None
 
     def grid(x, level):
         scale = 2 ** (L + 1 - level)
         shape = (tables.roots[0] * scale, tables.roots[1] * scale)
         return _row_major(x, tables.to_quad[level - 1]).reshape(shape)
 
-    trace = Trace(
+    record = Trace(
         occupant=tuple(grid(o, lv) for lv, o in enumerate(occupant, start=1)),
         promoted=tuple(grid(p, lv) for lv, p in enumerate(promoted, start=2)),
         lent=tuple(lent),
         lender=tuple(lender),
         lender_promoted=tuple(second),
     )
-    return outcome, trace
+    return outcome, record

@@ -67,11 +67,23 @@ class Planner:
         mask[ids] = True
         return mask
 
+    @cached_property
+    def _recover_batch(self):
+        return jax.jit(jax.vmap(recover, in_axes=(None, 0)))
+
     def scenario(self, failed) -> Scenario:
         """Apply the recovery rules to the UAVs ``failed`` (ids) with the JAX engine."""
         mask = self.failed_mask(failed)
         outcome, trace = jax.device_get(self._recover(self.tables, jnp.asarray(mask)))
         return _describe(self.packing, self.tables, mask, outcome, trace)
+
+    def scenarios(self, failed_sets) -> list[Scenario]:
+        """Several failed sets through the engine in one vmapped call."""
+        masks = np.stack([self.failed_mask(s) for s in failed_sets])
+        outcome, trace = jax.device_get(self._recover_batch(self.tables, jnp.asarray(masks)))
+        pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
+        return [_describe(self.packing, self.tables, masks[t], pick(outcome, t), pick(trace, t))
+                for t in range(len(masks))]
 
 
 def _describe(packing: Packing, tables: Tables, mask, outcome, trace) -> Scenario:

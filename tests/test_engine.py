@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from mcres import reference
-from mcres.scenario import Planner, _describe
 from mcres.recovery import recover
 
 
@@ -26,22 +25,11 @@ def random_scenarios(n: int, count: int, seed: int) -> list[list[int]]:
     return out
 
 
-def engine_scenarios(planner: Planner, scenarios):
-    masks = np.stack([planner.failed_mask(s) for s in scenarios])
-    batched = jax.jit(jax.vmap(lambda m: recover(planner.tables, m)))
-    outcome, trace = jax.device_get(batched(jnp.asarray(masks)))
-    pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
-    return [
-        _describe(planner.packing, planner.tables, masks[t], pick(outcome, t), pick(trace, t))
-        for t in range(len(scenarios))
-    ]
-
-
 @pytest.mark.parametrize("name", ["uh_planner", "campus_planner"])
 def test_engine_matches_reference_on_random_scenarios(name, request):
     planner = request.getfixturevalue(name)
     scenarios = random_scenarios(planner.packing.n_leaves, 500, seed=7)
-    for failed, got in zip(scenarios, engine_scenarios(planner, scenarios)):
+    for failed, got in zip(scenarios, planner.scenarios(scenarios)):
         want = reference.recover(planner.packing, failed)
         assert got.level == want.level, failed
         assert got.cell == want.cell, failed
@@ -59,7 +47,7 @@ def test_outcome_counts_agree_with_the_trace(uh_planner):
     scenarios = random_scenarios(uh_planner.packing.n_leaves, 64, seed=3)
     masks = jnp.asarray(np.stack([uh_planner.failed_mask(s) for s in scenarios]))
     outcome, _ = jax.vmap(lambda m: recover(uh_planner.tables, m))(masks)
-    for t, described in enumerate(engine_scenarios(uh_planner, scenarios)):
+    for t, described in enumerate(uh_planner.scenarios(scenarios)):
         kinds = [m.kind for m in described.moves]
         assert list(outcome.moves[t]) == [kinds.count(k) for k in ("promote", "lend", "lender-promote")]
         assert int(outcome.n_failed[t]) == len(scenarios[t])

@@ -17,8 +17,6 @@ from __future__ import annotations
 import json
 import math
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 import shapely
@@ -30,8 +28,7 @@ from mcres import reference
 from mcres.cli import scenario_document
 from mcres.config import ConfigError, parse_config
 from mcres.packing import build_packing
-from mcres.recovery import recover
-from mcres.scenario import Planner, _describe
+from mcres.scenario import Planner
 
 SEED = 20240607
 MIN_LEAVES, MAX_LEAVES = 5, 400
@@ -190,25 +187,13 @@ def planner_for(text: str) -> Planner:
     return _planners[text]
 
 
-def engine_scenarios(planner: Planner, scenarios):
-    """The failed sets through the JAX engine in ONE vmapped call, as Scenarios."""
-    masks = np.stack([planner.failed_mask(s) for s in scenarios])
-    batched = jax.jit(jax.vmap(lambda m: recover(planner.tables, m)))
-    outcome, trace = jax.device_get(batched(jnp.asarray(masks)))
-    pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
-    return [
-        _describe(planner.packing, planner.tables, masks[t], pick(outcome, t), pick(trace, t))
-        for t in range(len(scenarios))
-    ]
-
-
 def run(fleet):
     """(planner, failed sets, engine Scenarios) for a drawn fleet, cached per example."""
     if fleet not in _runs:
         text, specs = fleet
         planner = planner_for(text)
         sets = failure_sets(planner, specs)
-        _runs[fleet] = planner, sets, engine_scenarios(planner, sets)
+        _runs[fleet] = planner, sets, planner.scenarios(sets)
     return _runs[fleet]
 
 
