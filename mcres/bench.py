@@ -79,7 +79,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
                      "peak_rss_mb": round(_peak_mb(), 1)})
     line = {
         "engine_trials_per_s": round(engine, 1),
-        "reference_trials_per_s": round(ref, 2),
+        "reference_trials_per_s": float(f"{ref:.4g}"),
         "speedup": round(engine / ref, 1),
         "compile_s": round(compile_s, 3),
         "leaves": planner.packing.n_leaves,
