@@ -56,7 +56,6 @@ class Tables:
     #                   centre of the orphan at each of the 8 neighbour offsets of the lender
     to_quad: tuple  # per level: (H_l W_l,) int32 flat quadtree index of each row-major cell
     address: tuple  # per level l >= 2: (H_l W_l, L+3-l) int32 quadtree address of each cell
-    centers: jax.Array  # (n, 2) float32 leaf centres relative to the grid origin, metres
     levels: int = field(metadata=dict(static=True))
     roots: tuple = field(metadata=dict(static=True))  # (Ry, Rx) root squares
     n: int = field(metadata=dict(static=True))
@@ -171,7 +170,6 @@ def build_tables(packing: Packing) -> Tables:
     lend_rank = [tuple(jnp.asarray(r.astype(dtype)) for r in level) for level in lend_rank]
     self_rank = [tuple(jnp.asarray(r.astype(dtype)) for r in level) for level in self_rank]
     leaf_rm = ij[:, 1] * leaf_index.shape[1] + ij[:, 0]
-    centers = packing.centers(1) - packing.origin
     return Tables(
         exists=tuple(jnp.asarray(quad(e, lv)) for lv, e in enumerate(exists, start=1)),
         leaf_id=jnp.asarray(quad(leaf_index.astype(dtype), 1)),
@@ -181,7 +179,6 @@ def build_tables(packing: Packing) -> Tables:
         lend_rank=tuple(lend_rank),
         to_quad=tuple(jnp.asarray(t.astype(np.int32)) for t in to_quad),
         address=tuple(jnp.asarray(a) for a in address),
-        centers=jnp.asarray(centers.astype(np.float32)),
         levels=levels,
         roots=(roots[1], roots[0]),
         n=n,
