@@ -14,4 +14,4 @@ vehicle: {min_loiter_radius: 80, base_altitude: 80, fov_deg: 45, speed: 20,
 packing: {levels: 4, leaf_side: paper, keep: overlap}
 failures: {model: fraction, f: 0.05}
 sweep: {param: failures.f, values: [0.01, 0.05, 0.1, 0.2]}
-run: {trials: 2000, seed: 0, chunk_size: 128}
+run: {trials: 2000, seed: 0, memory_mb: 512}

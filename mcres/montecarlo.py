@@ -150,6 +150,17 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     return rows, uncovered, high
 
 
+#: Engine memory per trial and level-1 grid position, bytes: about 38 measured on
+#: configs/large.yaml (peak RSS over chunk sizes), with a margin.
+BYTES_PER_GRID_LEAF = 64
+
+
+def chunk_for_memory(tables: Tables, memory_mb: int) -> int:
+    """The largest power-of-two chunk whose engine state fits in ``memory_mb``."""
+    fit = max(1, memory_mb * 2**20 // (BYTES_PER_GRID_LEAF * tables.exists[0].size))
+    return 1 << (fit.bit_length() - 1)
+
+
 class Simulator:
     """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
 
@@ -160,6 +171,8 @@ class Simulator:
         if chunk_size is None:
             # A short run need not pad to a full chunk; powers of two bound the recompiles.
             self.chunk_size = min(self.chunk_size, 1 << max(8, (config.run.trials - 1).bit_length()))
+        # A big area must not take a chunk that outgrows the memory it may use.
+        self.chunk_size = min(self.chunk_size, chunk_for_memory(planner.tables, config.run.memory_mb))
         self.sharding = None
         if devices is not None and len(devices) > 1:
             # Shard the trial axis over a 1-D mesh; every device gets an equal slice.

@@ -119,3 +119,13 @@ def test_k_above_the_fleet_is_refused(uh_config, uh_planner):
     uh_planner_copy = type(uh_planner)(config)
     with pytest.raises(ConfigError, match="failures.k"):
         Simulator(uh_planner_copy)
+
+
+def test_chunk_size_is_capped_by_the_memory_budget(uh_config):
+    from mcres.montecarlo import BYTES_PER_GRID_LEAF
+    from mcres.scenario import Planner
+
+    config = uh_config.with_run(memory_mb=16, chunk_size=1 << 20, trials=10**6)
+    simulator = Simulator(Planner(config))
+    per_trial = BYTES_PER_GRID_LEAF * simulator.planner.tables.exists[0].size
+    assert simulator.chunk_size * per_trial <= 16 * 2**20 < 2 * simulator.chunk_size * per_trial
