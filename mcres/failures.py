@@ -43,21 +43,45 @@ def build_failure_tables(packing: Packing) -> FailureTables:
     )
 
 
+#: Fleets up to this size keep Floyd's picks as a bitset (dense word operations, no scatter).
+BITSET_MAX_N = 4096
+
+
 def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
     """Exactly ``k`` distinct UAVs, uniformly over the k-subsets (Floyd's algorithm).
 
     Floyd's k steps replace a sort of all n UAVs, which dominated the trial cost. Step ``j``
     draws ``t`` in ``0..j`` as a 32-bit random word modulo ``j + 1``: the bias is below
-    ``n / 2^32`` (under 4e-8 for n = 153).
+    ``n / 2^32`` (under 4e-8 for n = 153). Small fleets hold the picks in 32-bit words,
+    which makes a step a few dense operations instead of a gather and a scatter; the draws,
+    and so the failed sets, are the same either way.
     """
     n = tables.n
     words = jax.random.bits(key, (n,), dtype=jnp.uint32)
 
-    def step(j, failed):
-        t = (words[j] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
-        return failed.at[jnp.where(failed[t], j, t)].set(True)
+    def draw(j):
+        return (words[j] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
 
-    return jax.lax.fori_loop(n - params["k"], n, step, jnp.zeros(n, bool))
+    if n > BITSET_MAX_N:
+        def step(j, failed):
+            t = draw(j)
+            return failed.at[jnp.where(failed[t], j, t)].set(True)
+
+        return jax.lax.fori_loop(n - params["k"], n, step, jnp.zeros(n, bool))
+
+    slots = jnp.arange(-(-n // 32))
+
+    def bit(bits, u):
+        return (jnp.where(slots == u >> 5, bits, 0).sum() >> (u & 31)) & 1
+
+    def step(j, bits):
+        t = draw(j)
+        u = jnp.where(bit(bits, t) == 1, j, t)
+        return bits | jnp.where(slots == u >> 5, jnp.uint32(1) << (u & 31).astype(jnp.uint32), 0)
+
+    bits = jax.lax.fori_loop(n - params["k"], n, step, jnp.zeros(slots.shape, jnp.uint32))
+    ids = jnp.arange(n)
+    return ((bits[ids >> 5] >> (ids & 31).astype(jnp.uint32)) & 1).astype(bool)
 
 
 def iid(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:

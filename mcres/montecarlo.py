@@ -141,9 +141,10 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
 
     valid = index < trials
     out = jax.vmap(trial)(index)
-    leaf_level = out.leaf_level.reshape(size, -1)[:, tables.leaf_pos]  # (size, n), id order
-    uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)
-    high = ((leaf_level >= 2) & valid[:, None]).sum(axis=0)
+    leaf_level = out.leaf_level.reshape(size, -1)  # (size, level-1 grid positions)
+    # Count over the trials first, then pick the leaves out: one small gather, not one per trial.
+    uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)[tables.leaf_pos]
+    high = ((leaf_level >= 2) & valid[:, None]).sum(axis=0)[tables.leaf_pos]
     rows = {name: getattr(out, name) for name in
             ("success", "n_failed", "levels", "top_level", "moves",
              "covered_weight", "quality_weight")}

@@ -129,3 +129,14 @@ def test_chunk_size_is_capped_by_the_memory_budget(uh_config):
     simulator = Simulator(Planner(config))
     per_trial = BYTES_PER_GRID_LEAF * simulator.planner.tables.exists[0].size
     assert simulator.chunk_size * per_trial <= 16 * 2**20 < 2 * simulator.chunk_size * per_trial
+
+
+def test_k_of_n_bitset_and_mask_paths_draw_the_same_sets(uh_planner, monkeypatch):
+    import mcres.failures as failures
+
+    tables = build_failure_tables(uh_planner.packing)
+    draw = lambda: np.asarray(jax.vmap(  # noqa: E731
+        lambda key: failures.k_of_n(key, tables, {"k": jnp.int32(40)}))(keys(500)))
+    bitset = draw()
+    monkeypatch.setattr(failures, "BITSET_MAX_N", 0)
+    assert (draw() == bitset).all()
