@@ -332,7 +332,7 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
                                           f"got {max_trials}")
     looks = schedule(first, max_trials) if until_decided else [first]
 
-    from .montecarlo import Simulator
+    from .montecarlo import Accumulator, Simulator
     from .scenario import Planner
 
     start = time.perf_counter()
@@ -341,13 +341,14 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
     metrics = [parse_metric(e.metric, config.packing.levels) for e in config.expect]
     points = [simulator.points[i] for i in index]
     # One accumulator per failure setting: the headline repeated as a sweep value runs once.
+    tables = simulator.planner.tables
     runs = {}
     for i, point in zip(index, points):
-        runs.setdefault(point, (i, _empty_accumulator(simulator)))
+        runs.setdefault(point, (i, Accumulator(tables.levels, tables.n)))
 
     for n in looks:
         for i, acc in runs.values():
-            extend(simulator, acc, i, n, seed)
+            simulator.run_point(i, n, seed, acc=acc)  # continues acc from acc.trials
         verdicts = []
         for e, (metric, level), point in zip(config.expect, metrics, points):
             c = look_confidence(e.confidence, len(looks))
@@ -359,18 +360,6 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
             break
     return CheckResult(config, verdicts, seed, n, looks, until_decided,
                        time.perf_counter() - start)
-
-
-def _empty_accumulator(simulator):
-    from .montecarlo import Accumulator
-
-    tables = simulator.planner.tables
-    return Accumulator(tables.levels, tables.n)
-
-
-def extend(simulator, acc, index: int, trials: int, seed: int) -> None:
-    """Add trials ``acc.trials .. trials - 1`` of point ``index`` to ``acc``, in place."""
-    simulator.run_point(index, trials, seed, acc=acc)
 
 
 # --- output ------------------------------------------------------------------------------

@@ -105,7 +105,7 @@ def _devices(text: str | None):
 
 
 def cmd_run(args) -> int:
-    from .run import Checkpoint, checkpoint_path, simulate, write_run
+    from .run import checkpoint_path, simulate, write_run
 
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
@@ -124,7 +124,7 @@ def cmd_run(args) -> int:
         return 0
     write_run(result, out, report=not args.no_report)
     if checkpoint is not None:
-        Checkpoint(checkpoint, result.config, result.provenance["chunk_size"]).remove()
+        checkpoint.unlink(missing_ok=True)  # the run is complete: nothing to resume
     if not args.quiet:
         _print_table(result)
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "

@@ -202,9 +202,6 @@ class Checkpoint:
                               "config, seed, trial count or chunk size")
         return points
 
-    def remove(self) -> None:
-        self.path.unlink(missing_ok=True)
-
 
 def checkpoint_path(out_dir: Path) -> Path:
     """Where ``mcres run`` keeps the checkpoint of the run folder ``out_dir``."""

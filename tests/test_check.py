@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mcres.check import (FAIL, INCONCLUSIVE, PASS, check, extend, look_confidence,
+from mcres.check import (FAIL, INCONCLUSIVE, PASS, check, look_confidence,
                          mean_bounds, proportion_bounds, quantile_bounds, schedule, verdict)
 from mcres.cli import main
 from mcres.config import ConfigError, Expectation, parse_config
@@ -82,7 +82,7 @@ def test_extending_trials_gives_the_totals_of_one_run(uh_planner):
     simulator = Simulator(uh_planner, chunk_size=TRIALS)
     stepwise = Accumulator(uh_planner.tables.levels, uh_planner.tables.n)
     for n in (100, 300, 2 * TRIALS):  # not on chunk boundaries
-        extend(simulator, stepwise, 5, n, seed=3)
+        simulator.run_point(5, n, seed=3, acc=stepwise)
     at_once = simulator.run_point(5, 2 * TRIALS, seed=3)
     for name in ("trials", "success", "failed", "covered_weight", "quality_weight"):
         assert getattr(stepwise, name) == getattr(at_once, name)
