@@ -76,6 +76,8 @@ class Outcome(NamedTuple):
     covered_weight: jax.Array  # int32, sum of covered leaf weights
     quality_weight: jax.Array  # int32, sum of w * q * 2^(L-1) (an integer: q = 2^(1-l))
     leaf_level: jax.Array  # level-1 array: lowest level covering each leaf, 0 if uncovered
+    occupant: tuple  # per level l >= 2: final quadtree-major grid of UAV ids, -1 empty (the
+    #                  movers: a UAV ends above level 1 only if the rules moved it)
 
 
 class Trace(NamedTuple):
@@ -424,6 +426,7 @@ def recover(tables: Tables, failed: jax.Array, trace: bool = True) -> tuple[Outc
         covered_weight=(tables.weight * covered).sum(),
         quality_weight=(tables.weight * quality).sum(),
         leaf_level=leaf_level,
+        occupant=tuple(occupant[1:]),
     )
 
     if not trace:
