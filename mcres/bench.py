@@ -62,6 +62,17 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
     jax.block_until_ready(simulator.chunk(key, 0, trials))
     compile_s = time.perf_counter() - t0
     engine = trials / _median_seconds(lambda: simulator.run_point(0, trials, seed), repeats)
+    transit = {}
+    if simulator.classes is not None:
+        # The same trials without transit times: what the transitions cost.
+        rules_config = config.model_copy(update={
+            "transitions": config.transitions.model_copy(update={"enabled": False})})
+        rules = Simulator(Planner(rules_config), chunk_size=chunk_size, devices=devices)
+        jax.block_until_ready(rules.chunk(key, 0, trials))
+        rules_only = trials / _median_seconds(lambda: rules.run_point(0, trials, seed), repeats)
+        transit = {"rules_only_trials_per_s": round(rules_only, 1),
+                   "transit_classes": simulator.classes.count,
+                   "transit_tables_s": round(simulator.classes.build_seconds, 3)}
 
     masks = sample_failures(simulator, range(reference_sample), seed)
     t0 = time.perf_counter()
@@ -82,6 +93,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "reference_trials_per_s": float(f"{ref:.4g}"),
         "speedup": round(engine / ref, 1),
         "compile_s": round(compile_s, 3),
+        **transit,
         "leaves": planner.packing.n_leaves,
         "trials": trials,
         "repeats": repeats,

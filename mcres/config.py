@@ -140,6 +140,32 @@ class Run(_Model):
     memory_mb: int = Field(2048, ge=16, description="engine memory for one chunk; caps chunk_size")
 
 
+class Transitions(_Model):
+    """SPEC 6: Dubins airplane transits in phase; radians for phases (counter-clockwise from +x)."""
+
+    enabled: bool = True
+    phase_grid: int = Field(360, ge=4, le=3600, description="phase values per turn")
+    failure_phase: FiniteFloat | None = Field(
+        None, description="level 1's phase at the failures, radians; absent: random per trial")
+
+    @field_validator("phase_grid")
+    @classmethod
+    def _quarter_turns(cls, value: int) -> int:
+        # The engine's tables use the lattice's quarter-turn symmetry: a quarter turn must be
+        # a whole number of grid steps.
+        if value % 4:
+            raise ValueError(f"must be a multiple of 4, got {value}")
+        return value
+
+
+class Base(_Model):
+    """Where the fleet takes off for its initial deployment (ground level, z = 0)."""
+
+    x: FiniteFloat
+    y: FiniteFloat
+    heading: FiniteFloat = Field(0.0, description="radians, counter-clockwise from +x (east)")
+
+
 class Expectation(_Model):
     """One claim of ``mcres check``: ``metric op value`` at one point, with this confidence.
 
@@ -162,6 +188,8 @@ class Config(_Model):
     failures: Failures
     sweep: Sweep | None = None
     run: Run = Run()
+    transitions: Transitions = Transitions()
+    base: Base | None = None  # absent: the area's south-west corner, heading east
     expect: list[Expectation] = []
 
     @field_validator("failures", mode="before")

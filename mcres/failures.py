@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import shapely
+from jax.extend.random import threefry_2x32
 
 from .config import KOfN
 from .packing import Packing
@@ -47,39 +48,68 @@ def build_failure_tables(packing: Packing) -> FailureTables:
 BITSET_MAX_N = 4096
 
 
+def _words(key: jax.Array, first: jax.Array, size: int) -> jax.Array:
+    """Floyd's random words for steps ``first .. first+size-1``: word ``j`` hashes counter (0, j).
+
+    The word is the XOR of the threefry pair for counter (0, j), which is what
+    ``jax.random.bits(key, (n,))[j]`` returns, but only the words Floyd uses are hashed:
+    k of them instead of n.
+    """
+    counts = first.astype(jnp.uint32) + jnp.arange(size, dtype=jnp.uint32)
+    pair = threefry_2x32(jax.random.key_data(key), jnp.concatenate([jnp.zeros_like(counts), counts]))
+    return pair[:size] ^ pair[size:]
+
+
 def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
     """Exactly ``k`` distinct UAVs, uniformly over the k-subsets (Floyd's algorithm).
 
     Floyd's k steps replace a sort of all n UAVs, which dominated the trial cost. Step ``j``
     draws ``t`` in ``0..j`` as a 32-bit random word modulo ``j + 1``: the bias is below
-    ``n / 2^32`` (under 4e-8 for n = 153). Small fleets hold the picks in 32-bit words,
-    which makes a step a few dense operations instead of a gather and a scatter; the draws,
-    and so the failed sets, are the same either way.
+    ``n / 2^32`` (under 4e-8 for n = 153). The words are hashed a block at a time (see
+    :func:`_words`); steps past ``n`` in the last block change nothing. Small fleets hold the
+    picks in 32-bit words, which makes a step a few dense operations instead of a gather and a
+    scatter; the draws, and so the failed sets, are the same either way.
     """
-    n = tables.n
-    words = jax.random.bits(key, (n,), dtype=jnp.uint32)
+    n, k = tables.n, params["k"]
+    # A bitset step costs as much when it is wasted as when it is used, so its blocks are
+    # short; a mask step is a cheap scatter, so longer blocks amortise the hash call.
+    size = 8 if n <= BITSET_MAX_N else 128
 
-    def draw(j):
-        return (words[j] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
+    def steps(put):
+        def block(b, picks):
+            first = n - k + b * size
+            words = _words(key, first, size)
+
+            def step(i, picks):
+                j = first + i
+                t = (words[i] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
+                return put(picks, t, j, j < n)
+
+            return jax.lax.fori_loop(0, size, step, picks)
+
+        return block, (k + size - 1) // size
 
     if n > BITSET_MAX_N:
-        def step(j, failed):
-            t = draw(j)
-            return failed.at[jnp.where(failed[t], j, t)].set(True)
+        def put(failed, t, j, valid):
+            # An invalid step writes out of bounds, which "drop" ignores: no copy of the mask.
+            u = jnp.where(valid, jnp.where(failed[t], j, t), n)
+            return failed.at[u].set(True, mode="drop")
 
-        return jax.lax.fori_loop(n - params["k"], n, step, jnp.zeros(n, bool))
+        block, count = steps(put)
+        return jax.lax.fori_loop(0, count, block, jnp.zeros(n, bool))
 
     slots = jnp.arange(-(-n // 32))
 
     def bit(bits, u):
         return (jnp.where(slots == u >> 5, bits, 0).sum() >> (u & 31)) & 1
 
-    def step(j, bits):
-        t = draw(j)
+    def put(bits, t, j, valid):
         u = jnp.where(bit(bits, t) == 1, j, t)
-        return bits | jnp.where(slots == u >> 5, jnp.uint32(1) << (u & 31).astype(jnp.uint32), 0)
+        one = jnp.uint32(1) << (u & 31).astype(jnp.uint32)
+        return bits | jnp.where(valid & (slots == u >> 5), one, 0)
 
-    bits = jax.lax.fori_loop(n - params["k"], n, step, jnp.zeros(slots.shape, jnp.uint32))
+    block, count = steps(put)
+    bits = jax.lax.fori_loop(0, count, block, jnp.zeros(slots.shape, jnp.uint32))
     ids = jnp.arange(n)
     return ((bits[ids >> 5] >> (ids & 31).astype(jnp.uint32)) & 1).astype(bool)
 

@@ -21,10 +21,14 @@ from .config import ConfigError, KOfN
 from .failures import FailureTables, build_failure_tables, sampler
 from .recovery import Tables, recover
 from .scenario import Planner
+from .transitions import (PHASE_SALT, ClassTables, Motion, build_mover_tables, chunk_times,
+                          distinct_first, mover_codes, slot_bucket)
 
 #: QoC and coverage histograms have this many bins on [0, 1) plus one for exactly 1, so
 #: quantiles are reported to 1e-4, rounded down.
 HIST_BINS = 10_000
+#: Recovery times are binned in 10 ms steps for their quantiles (reported rounded down).
+TIME_BIN_MS = 10
 KINDS = ("promote", "lend", "lender-promote")
 
 
@@ -50,6 +54,11 @@ class Accumulator:
     coverage_hist: np.ndarray = None
     leaf_uncovered: np.ndarray = None  # (n,) trials that left each leaf uncovered
     leaf_high: np.ndarray = None  # (n,) trials that served each leaf only from level >= 2
+    timed: bool = False  # the trials carry transit times (SPEC 6)
+    time_ms: int = 0  # sum of recovery times, milliseconds (each trial's rounded to 1 ms)
+    time_sq: int = 0  # sum of their squares, ms^2, exact
+    distance_dm: int = 0  # sum of distances flown, decimetres
+    time_hist: np.ndarray = None  # recovery times in TIME_BIN_MS bins, grown as needed
     trace: list = field(default_factory=list)  # (trials, successes) after each chunk
 
     def __post_init__(self):
@@ -57,7 +66,7 @@ class Accumulator:
         zeros = lambda k: np.zeros(k, dtype=np.int64)  # noqa: E731
         for name, size in [("level_count", L), ("level_sq", L), ("top_level", L), ("moves", 3),
                            ("qoc_hist", HIST_BINS + 1), ("coverage_hist", HIST_BINS + 1),
-                           ("leaf_uncovered", n), ("leaf_high", n)]:
+                           ("leaf_uncovered", n), ("leaf_high", n), ("time_hist", 1)]:
             if getattr(self, name) is None:
                 setattr(self, name, zeros(size))
 
@@ -86,8 +95,14 @@ class Accumulator:
                                           minlength=HIST_BINS + 1)
         self.leaf_uncovered += leaf_uncovered
         self.leaf_high += leaf_high
+        if "recovery_ms" in rows:
+            self.timed = True
+            ms = rows["recovery_ms"].astype(np.int64)
+            self.time_ms += int(ms.sum())
+            self.time_sq += _sum_of_squares(ms)
+            self.distance_dm += int(rows["distance_dm"].astype(np.int64).sum())
+            self.time_hist = _add_hist(self.time_hist, np.bincount(ms // TIME_BIN_MS))
         self.trace.append((self.trials, self.success))
-
 
     def merge(self, later: "Accumulator") -> None:
         """Add the totals of ``later``, which ran the trial indices right after these."""
@@ -95,6 +110,10 @@ class Accumulator:
         for name, value in vars(later).items():
             if name == "trace":
                 self.trace += [(t + offset[0], s + offset[1]) for t, s in value]
+            elif name == "time_hist":
+                self.time_hist = _add_hist(self.time_hist, value)
+            elif name == "timed":
+                self.timed = self.timed or value
             elif name not in ("levels", "n_leaves", "total_weight"):
                 setattr(self, name, getattr(self, name) + value)
         self.total_weight = self.total_weight or later.total_weight
@@ -108,6 +127,14 @@ class Accumulator:
     def coverage_sq(self) -> float:
         """Sum over trials of coverage squared."""
         return self.covered_sq / self.total_weight**2
+
+
+def _add_hist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The sum of two histograms of the same bins and possibly different lengths."""
+    out = np.zeros(max(len(a), len(b)), dtype=np.int64)
+    out[: len(a)] += a
+    out[: len(b)] += b
+    return out
 
 
 def _sum_of_squares(values: np.ndarray) -> int:
@@ -124,23 +151,35 @@ class Point:
     acc: Accumulator
 
 
-@partial(jax.jit, static_argnames=("fail",))
+@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase"))
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
-              index: jax.Array, trials: jax.Array, *, fail: Callable):
+              index: jax.Array, trials: jax.Array, movers=None, *, fail: Callable,
+              phase_grid: int = 0, random_phase: bool = False):
     """The trials ``index`` (those ``< trials`` count): per-trial rows and per-leaf totals.
 
     Jitted once per table shapes, failure model and chunk size; every argument but ``fail`` is
     traced, so new seeds, sweep values and configs of the same shape reuse the program. When
     ``index`` is sharded over devices, XLA partitions the whole chunk along it.
+
+    With ``movers`` (:class:`mcres.transitions.MoverTables`), also what the transit times
+    need: every mover's class code per level, the distinct codes first, their largest count
+    per level and each trial's failure phase (an index on the phase grid).
     """
     size = index.shape[0]
     def trial(t):
-        failed = fail(jax.random.fold_in(key, t), ftables, params)
+        trial_key = jax.random.fold_in(key, t)
+        failed = fail(trial_key, ftables, params)
         outcome, _ = recover(tables, failed, trace=False)
-        return outcome
+        if movers is None:
+            return outcome, None
+        codes = mover_codes(movers, outcome.occupant)
+        distinct = tuple(distinct_first(c) for c in codes)
+        row = (jax.random.randint(jax.random.fold_in(trial_key, PHASE_SALT), (), 0, phase_grid)
+               if random_phase else jnp.int32(0))
+        return outcome, (codes, tuple(d for d, _ in distinct), tuple(c for _, c in distinct), row)
 
     valid = index < trials
-    out = jax.vmap(trial)(index)
+    out, moved = jax.vmap(trial)(index)
     leaf_level = out.leaf_level.reshape(size, -1)  # (size, level-1 grid positions)
     # Count over the trials first, then pick the leaves out: one small gather, not one per trial.
     uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)[tables.leaf_pos]
@@ -148,7 +187,12 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     rows = {name: getattr(out, name) for name in
             ("success", "n_failed", "levels", "top_level", "moves",
              "covered_weight", "quality_weight")}
-    return rows, uncovered, high
+    if moved is None:
+        return rows, uncovered, high, None
+    codes, distinct, count, row = moved
+    timing = {"codes": codes, "distinct": distinct, "row": row,
+              "count": tuple(c.max(initial=0) for c in count)}
+    return rows, uncovered, high, timing
 
 
 #: Engine memory per trial and level-1 grid position, bytes: about 38 measured on
@@ -189,14 +233,42 @@ class Simulator:
         self.fail, self.params = sampler(self.points, n)
         self.ftables = build_failure_tables(planner.packing)
         self.compile_s = None
+        self.classes = self.movers = None
+        if config.transitions.enabled and planner.packing.levels >= 2:
+            self.motion = Motion.of(config, planner.packing.leaf_side)
+            self.movers = build_mover_tables(planner.packing, planner.tables)
+            self.classes = ClassTables(self.motion, planner.packing.levels)
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
         trial_index = np.arange(start, start + self.chunk_size, dtype=np.int32)
         trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
                        else jnp.asarray(trial_index))
-        return run_chunk(self.planner.tables, self.ftables, self.params[index], key,
-                         trial_index, jnp.int32(trials), fail=self.fail)
+        rows, uncovered, high, timing = run_chunk(
+            self.planner.tables, self.ftables, self.params[index], key, trial_index,
+            jnp.int32(trials), self.movers, fail=self.fail,
+            phase_grid=self.classes.motion.phase_grid if self.classes else 0,
+            random_phase=self.classes is not None and self.classes.motion.failure_phase is None)
+        if timing is not None:
+            times = self.transit_times(timing)
+            rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,
+                    "phase_index": timing["row"]}
+        return rows, uncovered, high
+
+    def transit_times(self, timing: dict):
+        """The chunk's recovery times and distances, tabulating the classes it meets first."""
+        cells = [len(p) for p in self.movers.pos]
+        slots = tuple(slot_bucket(c, size) for c, size in zip(jax.device_get(timing["count"]), cells))
+        motion = self.classes.motion
+        options = dict(phase_grid=motion.phase_grid, random_phase=motion.failure_phase is None,
+                       speed=motion.speed, slots=slots)
+        args = (timing["distinct"], timing["codes"], timing["row"])
+        times = chunk_times(*self.classes.device(), *args, **options)
+        if bool(times.missing.any()):
+            codes, row = jax.device_get((timing["codes"], timing["row"]))
+            self.classes.fill(np.concatenate(codes, axis=1), row)
+            times = chunk_times(*self.classes.device(), *args, **options)
+        return times
 
     def run_point(self, index: int, trials: int, seed: int, progress=None,
                   acc: Accumulator | None = None, first: int | None = None) -> Accumulator:
