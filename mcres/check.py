@@ -184,6 +184,23 @@ def _qoc_loss_p95(acc, tables, level, confidence):
                                    np.maximum(j - 1, 0) / HIST_BINS, j / HIST_BINS))
 
 
+def _recovery_time_mean(acc, tables, level, confidence):
+    ms, sq = acc.time_ms, acc.time_sq
+    return _mean(ms / 1000, sq / 1e6, acc.trials, confidence, math.inf)
+
+
+def _recovery_time_p95(acc, tables, level, confidence):
+    from .montecarlo import TIME_BIN_MS
+
+    # Bin j holds [j, j + 1) * 10 ms; one more, empty, bin stands for "beyond the largest",
+    # so a high bound no rank reaches is unbounded rather than the largest time seen.
+    hist = np.append(acc.time_hist, 0)
+    j = np.arange(len(hist), dtype=float)
+    upper = (j + 1) * TIME_BIN_MS / 1000
+    upper[-1] = math.inf
+    return Bounds(*quantile_bounds(hist, 0.95, confidence, j * TIME_BIN_MS / 1000, upper))
+
+
 #: Every metric an expectation can name; adding one is one entry here.
 METRICS: dict[str, Metric] = {
     "success_rate": Metric(
@@ -201,6 +218,10 @@ METRICS: dict[str, Metric] = {
         lambda acc, tables, level, c: _proportion(int(acc.top_level[level - 1:].sum()),
                                                   acc.trials, c),
         per_level=True, description="share of trials whose highest level is l or more"),
+    "recovery_time_mean": Metric(_recovery_time_mean,
+                                 description="mean recovery time, seconds (SPEC 6)"),
+    "recovery_time_p95": Metric(_recovery_time_p95,
+                                description="95th percentile of recovery time, seconds"),
 }
 
 
@@ -241,6 +262,11 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
             parse_metric(e.metric, config.packing.levels)
         except ConfigError as err:
             problems.append((k, "metric", err.problem))
+        else:
+            if e.metric.startswith("recovery_time") and not (
+                    config.transitions.enabled and config.packing.levels >= 2):
+                problems.append((k, "metric", f"{e.metric} needs transit times "
+                                 "(transitions.enabled: true and packing.levels >= 2)"))
         try:
             point_index(config, e.at)
         except ConfigError as err:

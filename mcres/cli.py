@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -41,6 +42,17 @@ def _whole(low: int, high: int | None = None):
 
 _positive = _whole(1)
 _seed = _whole(0, 2**32 - 1)
+
+
+def _phase(text: str) -> float:
+    """An argparse type: a finite angle in radians."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (radians)") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
 
 
 # --- commands ----------------------------------------------------------------------------
@@ -196,12 +208,28 @@ def scenario_document(planner, result) -> dict:
         "uav": m.uav, "kind": m.kind, "from_level": m.from_level, "to_level": m.to_level,
         "from_center": center(m.from_level, m.from_cell), "to_center": center(m.to_level, m.to_cell),
     } for m in result.moves]
-    return {
+    doc = {
         "failed": result.failed, "success": result.success, "qoc": result.qoc,
         "coverage": result.coverage,
         "levels": {str(l): c for l, c in result.levels.items()},
         "uavs": uavs, "moves": moves, "uncovered": result.uncovered,
     }
+    flights = result.flights
+    if flights is not None:
+        # A UAV moved more than once flies once, from its level-1 circle to its final one: the
+        # path goes with its last move, and its earlier moves carry none.
+        by_uav = {f.uav: f for f in flights.flights}
+        last = {m["uav"]: k for k, m in enumerate(moves)}
+        for k, m in enumerate(moves):
+            f = by_uav.get(m["uav"]) if last[m["uav"]] == k else None
+            m["path"] = None if f is None else {
+                "word": f.word, "length": f.length, "min_length": f.min_length,
+                "transit_time": f.arrival, "break_off": list(f.break_off),
+                "join_in": list(f.join_in), "case": f.case}
+        doc.update({"failure_phase": flights.failure_phase,
+                    "phase_reference": {str(l): p for l, p in flights.phases.items()},
+                    "recovery_time": flights.recovery_time, "distance": flights.distance})
+    return doc
 
 
 def cmd_scenario(args) -> int:
@@ -217,14 +245,15 @@ def cmd_scenario(args) -> int:
         sets = [_ids(line, f"--fail-file line {k}") for k, line in enumerate(lines, 1) if line.strip()]
     else:
         sets = [_ids(args.fail or "", "--fail")]
-    docs = [scenario_document(planner, result) for result in planner.scenarios(sets)]
+    docs = [scenario_document(planner, result) for result in planner.scenarios(sets, args.phase)]
     if args.json:
         print(json.dumps(docs if args.fail_file else docs[0]))
     else:
         for doc in docs:
             moved = ", ".join(f"{m['uav']} {m['kind']} to level {m['to_level']}" for m in doc["moves"])
+            timed = f", recovery {doc['recovery_time']:.2f} s" if "recovery_time" in doc else ""
             print(f"failed {doc['failed']}: {'success' if doc['success'] else 'NOT covered'}, "
-                  f"QoC {doc['qoc']:.4f}, levels {doc['levels']}; moves: {moved or 'none'}")
+                  f"QoC {doc['qoc']:.4f}, levels {doc['levels']}{timed}; moves: {moved or 'none'}")
     return 0
 
 
@@ -317,6 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--fail", help="comma-separated UAV ids, e.g. 3,17,42")
     group.add_argument("--fail-file", help="one comma-separated scenario per line")
+    p.add_argument("--phase", type=_phase, metavar="PHI",
+                   help="level 1's phase at the failures, radians (default: the config's "
+                        "transitions.failure_phase, else 0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scenario)
 

@@ -60,43 +60,43 @@ def _words(key: jax.Array, first: jax.Array, size: int) -> jax.Array:
     return pair[:size] ^ pair[size:]
 
 
+def _floyd(key: jax.Array, n: int, k: jax.Array, size: int, put, picks):
+    """Floyd's steps ``j = n-k .. n-1``; ``put(picks, t, j, valid)`` adds ``t``, or ``j`` if ``t`` is in.
+
+    The words come ``size`` at a time; steps past ``n`` in the last block are not ``valid``.
+    """
+    def block(b, picks):
+        first = n - k + b * size
+        words = _words(key, first, size)
+
+        def step(i, picks):
+            j = first + i
+            t = (words[i] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
+            return put(picks, t, j, j < n)
+
+        return jax.lax.fori_loop(0, size, step, picks)
+
+    return jax.lax.fori_loop(0, (k + size - 1) // size, block, picks)
+
+
 def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
     """Exactly ``k`` distinct UAVs, uniformly over the k-subsets (Floyd's algorithm).
 
     Floyd's k steps replace a sort of all n UAVs, which dominated the trial cost. Step ``j``
     draws ``t`` in ``0..j`` as a 32-bit random word modulo ``j + 1``: the bias is below
-    ``n / 2^32`` (under 4e-8 for n = 153). The words are hashed a block at a time (see
-    :func:`_words`); steps past ``n`` in the last block change nothing. Small fleets hold the
-    picks in 32-bit words, which makes a step a few dense operations instead of a gather and a
-    scatter; the draws, and so the failed sets, are the same either way.
+    ``n / 2^32`` (under 4e-8 for n = 153). Small fleets hold the picks in 32-bit words,
+    which makes a step a few dense operations instead of a gather and a scatter; the draws,
+    and so the failed sets, are the same either way.
     """
     n, k = tables.n, params["k"]
-    # A bitset step costs as much when it is wasted as when it is used, so its blocks are
-    # short; a mask step is a cheap scatter, so longer blocks amortise the hash call.
-    size = 8 if n <= BITSET_MAX_N else 128
-
-    def steps(put):
-        def block(b, picks):
-            first = n - k + b * size
-            words = _words(key, first, size)
-
-            def step(i, picks):
-                j = first + i
-                t = (words[i] % (j + 1).astype(jnp.uint32)).astype(jnp.int32)
-                return put(picks, t, j, j < n)
-
-            return jax.lax.fori_loop(0, size, step, picks)
-
-        return block, (k + size - 1) // size
-
     if n > BITSET_MAX_N:
         def put(failed, t, j, valid):
             # An invalid step writes out of bounds, which "drop" ignores: no copy of the mask.
             u = jnp.where(valid, jnp.where(failed[t], j, t), n)
             return failed.at[u].set(True, mode="drop")
 
-        block, count = steps(put)
-        return jax.lax.fori_loop(0, count, block, jnp.zeros(n, bool))
+        # A scatter step is cheap: long blocks amortise the hash call.
+        return _floyd(key, n, k, 128, put, jnp.zeros(n, bool))
 
     slots = jnp.arange(-(-n // 32))
 
@@ -108,8 +108,8 @@ def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
         one = jnp.uint32(1) << (u & 31).astype(jnp.uint32)
         return bits | jnp.where(valid & (slots == u >> 5), one, 0)
 
-    block, count = steps(put)
-    bits = jax.lax.fori_loop(0, count, block, jnp.zeros(slots.shape, jnp.uint32))
+    # A wasted bitset step costs as much as a used one: short blocks.
+    bits = _floyd(key, n, k, 8, put, jnp.zeros(slots.shape, jnp.uint32))
     ids = jnp.arange(n)
     return ((bits[ids >> 5] >> (ids & 31).astype(jnp.uint32)) & 1).astype(bool)
 

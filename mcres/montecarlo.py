@@ -22,7 +22,7 @@ from .failures import FailureTables, build_failure_tables, sampler
 from .recovery import Tables, recover
 from .scenario import Planner
 from .transitions import (PHASE_SALT, ClassTables, Motion, build_mover_tables, chunk_times,
-                          distinct_first, mover_codes, slot_bucket)
+                          distinct_first, mover_codes)
 
 #: QoC and coverage histograms have this many bins on [0, 1) plus one for exactly 1, so
 #: quantiles are reported to 1e-4, rounded down.
@@ -257,12 +257,10 @@ class Simulator:
 
     def transit_times(self, timing: dict):
         """The chunk's recovery times and distances, tabulating the classes it meets first."""
-        cells = [len(p) for p in self.movers.pos]
-        slots = tuple(slot_bucket(c, size) for c, size in zip(jax.device_get(timing["count"]), cells))
         motion = self.classes.motion
         options = dict(phase_grid=motion.phase_grid, random_phase=motion.failure_phase is None,
-                       speed=motion.speed, slots=slots)
-        args = (timing["distinct"], timing["codes"], timing["row"])
+                       speed=motion.speed)
+        args = (timing["distinct"], timing["count"], timing["codes"], timing["row"])
         times = chunk_times(*self.classes.device(), *args, **options)
         if bool(times.missing.any()):
             codes, row = jax.device_get((timing["codes"], timing["row"]))

@@ -6,7 +6,7 @@ the per-UAV state and the ordered list of moves of ``mcres scenario --json`` (SP
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import jax
@@ -41,6 +41,7 @@ class Scenario:
     qoc: float
     uncovered: list[int]  # leaf ids
     levels: dict[int, int]  # active UAVs per level
+    flights: object = None  # mcres.transitions.Flights with transitions enabled (SPEC 6)
 
 
 class Planner:
@@ -71,19 +72,44 @@ class Planner:
     def _recover_batch(self):
         return jax.jit(jax.vmap(recover, in_axes=(None, 0)))
 
-    def scenario(self, failed) -> Scenario:
-        """Apply the recovery rules to the UAVs ``failed`` (ids) with the JAX engine."""
-        mask = self.failed_mask(failed)
-        outcome, trace = jax.device_get(self._recover(self.tables, jnp.asarray(mask)))
-        return _describe(self.packing, self.tables, mask, outcome, trace)
+    @cached_property
+    def motion(self):
+        """What the transitions depend on (:class:`mcres.transitions.Motion`)."""
+        from .transitions import Motion
 
-    def scenarios(self, failed_sets) -> list[Scenario]:
+        return Motion.of(self.config, self.packing.leaf_side)
+
+    @property
+    def timed(self) -> bool:
+        return self.config.transitions.enabled and self.packing.levels >= 2
+
+    def scenario(self, failed, phase: float | None = None) -> Scenario:
+        """Apply the recovery rules to the UAVs ``failed`` (ids) with the JAX engine; with
+        transitions, time the movers' flights for level 1's phase ``phase`` at the failures
+        (default: the config's ``transitions.failure_phase``, else 0)."""
+        return self.scenarios([failed], phase)[0]
+
+    def scenarios(self, failed_sets, phase: float | None = None) -> list[Scenario]:
         """Several failed sets through the engine in one vmapped call."""
         masks = np.stack([self.failed_mask(s) for s in failed_sets])
         outcome, trace = jax.device_get(self._recover_batch(self.tables, jnp.asarray(masks)))
         pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
-        return [_describe(self.packing, self.tables, masks[t], pick(outcome, t), pick(trace, t))
-                for t in range(len(masks))]
+        out = [_describe(self.packing, self.tables, masks[t], pick(outcome, t), pick(trace, t))
+               for t in range(len(masks))]
+        if self.timed:
+            from .transitions import scenario_flights
+
+            if phase is None:
+                phase = self.config.transitions.failure_phase or 0.0
+            out = [replace(s, flights=scenario_flights(self.motion, self.packing, s.level, s.cell,
+                                                       phase)) for s in out]
+        return out
+
+    def deployment(self):
+        """The initial deployment from the base (:func:`mcres.transitions.deployment`)."""
+        from .transitions import default_base, deployment
+
+        return deployment(self.motion, self.packing, default_base(self.config))
 
 
 def _describe(packing: Packing, tables: Tables, mask, outcome, trace) -> Scenario:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from .montecarlo import HIST_BINS, KINDS, Accumulator
+from .montecarlo import HIST_BINS, KINDS, TIME_BIN_MS, Accumulator
 
 
 def proportion_ci(count: int, trials: int, confidence: float = 0.95,
@@ -24,6 +24,15 @@ def hist_quantile(hist: np.ndarray, q: float) -> float:
         return float("nan")
     rank = max(1, int(np.ceil(q * total)))
     return float(np.searchsorted(np.cumsum(hist), rank) / HIST_BINS)
+
+
+def time_quantile(hist: np.ndarray, q: float) -> float:
+    """The q-quantile of recovery times binned by :data:`TIME_BIN_MS`, seconds: its bin's lower edge."""
+    total = hist.sum()
+    if total == 0:
+        return float("nan")
+    rank = max(1, int(np.ceil(q * total)))
+    return float(np.searchsorted(np.cumsum(hist), rank) * TIME_BIN_MS / 1000)
 
 
 def point_summary(params: dict, acc: Accumulator, total_weight: int) -> dict:
@@ -46,4 +55,17 @@ def point_summary(params: dict, acc: Accumulator, total_weight: int) -> dict:
         "coverage_mean": acc.covered_weight / (total_weight * n),
         "moves_mean": {k: float(acc.moves[i] / n) for i, k in enumerate(KINDS)},
         "failed_mean": acc.failed / n,
+        **(_transit_summary(acc) if acc.timed else {}),
+    }
+
+
+def _transit_summary(acc: Accumulator) -> dict:
+    """SPEC 6 estimates: recovery time (s; quantiles to 10 ms, rounded down) and distance (m)."""
+    n = acc.trials
+    return {
+        "recovery_time": {
+            "mean": acc.time_ms / n / 1000,
+            **{f"p{round(q * 100):02d}": time_quantile(acc.time_hist, q) for q in (0.05, 0.5, 0.95)},
+        },
+        "distance_mean": acc.distance_dm / n / 10,
     }

@@ -291,14 +291,16 @@ def distinct_first(codes: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 class ClassTables:
-    """Arrival tables of the classes met so far, filled on demand (host), with a device copy.
+    """Arrival rows of the (class, failure phase) pairs met so far, filled on demand (host),
+    with a device copy.
 
-    ``lookup[l - 2, (cx - 1) // 2, (cy - 1) // 2]`` is a class's index or -1;
-    ``table[c, row, m]`` is the arrival (s) of class ``c`` for start row ``row`` (see
-    :attr:`Motion.row_phases`) and ``psi = 2 pi m / N``, valid where ``built[c, row]``. Rows
-    are computed the first time a trial needs them, so a rare class costs only the rows its
-    trials use. A row depends on nothing but its class and failure phase, so results do not
-    depend on the order rows are met in.
+    ``lookup[l - 2, (cx - 1) // 2, (cy - 1) // 2]`` is a class's index or -1; ``index[c, row]``
+    is the pool row holding class ``c``'s arrivals for start row ``row`` (see
+    :attr:`Motion.row_phases`), or -1; ``pool[k, m]`` is the arrival (s) for ``psi = 2 pi m /
+    N``, stored twice over along ``psi`` so that a quarter-turned row is one slice. Rows are
+    computed the first time a trial needs them, so a rare class costs only the rows its trials
+    use, and memory follows the rows used. A row depends on nothing but its class and failure
+    phase, so results do not depend on the order rows are met in.
     """
 
     def __init__(self, motion: Motion, levels: int):
@@ -306,8 +308,8 @@ class ClassTables:
         self.width = 5 * 2 ** max(levels - 2, 0) + 1  # |offset| < 5 * 2^(l-1) half sides
         self.lookup = np.full((max(levels - 1, 1), self.width, self.width), -1, np.int32)
         self.rows = len(motion.row_phases)
-        self.table = np.zeros((8, self.rows, motion.phase_grid), np.float32)
-        self.built = np.zeros((8, self.rows), bool)
+        self.index = np.full((64, self.rows), -1, np.int32)
+        self.pool = np.zeros((4096, 2 * motion.phase_grid), np.float32)
         self.codes: list[int] = []  # a class code (quarter turn 0) per class index
         self.rows_built = 0
         self.build_seconds = 0.0
@@ -317,13 +319,12 @@ class ClassTables:
     def count(self) -> int:
         return len(self.codes)
 
-    def _index(self, code: int) -> int:
+    def _class(self, code: int) -> int:
         level, _, cx, cy = (int(v) for v in decode(code))
         at = (level - 2, (cx - 1) // 2, (cy - 1) // 2)
         if self.lookup[at] < 0:
-            if self.count == len(self.table):  # double the capacity: few device re-uploads
-                self.table = np.concatenate([self.table, np.zeros_like(self.table)])
-                self.built = np.concatenate([self.built, np.zeros_like(self.built)])
+            if self.count == len(self.index):
+                self.index = np.concatenate([self.index, np.full_like(self.index, -1)])
             self.lookup[at] = self.count
             self.codes.append(code & ~3)
         return int(self.lookup[at])
@@ -346,31 +347,33 @@ class ClassTables:
         pairs = np.unique((codes.astype(np.int64) << 16 | rows)[codes >= 0])
         todo = []
         for pair in pairs.tolist():
-            c, row = self._index(pair >> 16), pair & 0xFFFF
-            if not self.built[c, row]:
+            c, row = self._class(pair >> 16), pair & 0xFFFF
+            if self.index[c, row] < 0:
                 todo.append((c, row))
         if todo:
             c, row = np.asarray(todo).T
             level, _, cx, cy = decode(np.asarray(self.codes)[c])
             offset = np.stack([cx, cy], axis=1) * self.motion.leaf_side / 2
             start = break_off(self.motion, self.motion.row_phases[row])
+            first = self.rows_built
+            while first + len(todo) > len(self.pool):
+                self.pool = np.concatenate([self.pool, np.zeros_like(self.pool)])
+            slots = first + np.arange(len(todo))
             for lv in np.unique(level):
                 at = level == lv
                 T, _, _ = arrivals(self.motion, start[at], offset[at], lv,
                                    turns=self.motion.turns(int(lv)))
-                self.table[c[at], row[at]] = T
-            self.built[c, row] = True
+                self.pool[slots[at]] = np.concatenate([T, T], axis=1)
+            self.index[c, row] = slots
             self.rows_built += len(todo)
             self._device = None
         self.build_seconds += time.perf_counter() - t0
         return len(todo)
 
     def device(self):
-        """``(table, lookup, built)`` as device arrays; the table's rows twice over along
-        ``psi`` (see :func:`trial_times`)."""
+        """``(pool, index, lookup)`` as device arrays."""
         if self._device is None:
-            self._device = (jnp.asarray(np.concatenate([self.table, self.table], axis=2)),
-                            jnp.asarray(self.lookup), jnp.asarray(self.built))
+            self._device = (jnp.asarray(self.pool), jnp.asarray(self.index), jnp.asarray(self.lookup))
         return self._device
 
 
@@ -380,16 +383,17 @@ class Times(NamedTuple):
     missing: jax.Array  # (trials,) bool: a class without a table (tabulate and redo)
 
 
-def trial_times(table, lookup, built, distinct: tuple, codes: tuple, row_base, *, phase_grid: int,
-                random_phase: bool, speed: float) -> Times:
+def trial_times(pool, index, lookup, distinct: tuple, counts: tuple, codes: tuple, row_base, *,
+                phase_grid: int, random_phase: bool, speed: float) -> Times:
     """One trial's recovery time and distance from its movers' class codes.
 
-    ``distinct[k]``: level ``k + 2``'s distinct codes first (a static number of slots);
-    ``codes[k]``: every mover's code over the level's cells (for the distance, duplicates
-    count); ``row_base``: the failure phase's index on the grid (random phase) or 0.
+    ``distinct[k]``: level ``k + 2``'s distinct codes first, of which the first ``counts[k]``
+    are read (the most any trial of the chunk has: a loop bound, not a shape, so nothing is
+    compiled again); ``codes[k]``: every mover's code over the level's cells (for the
+    distance, duplicates count); ``row_base``: the failure phase's index on the grid (random
+    phase) or 0.
     """
     N = phase_grid
-    m = jnp.arange(N)
 
     def locate(code):
         level, q, cx, cy = decode(jnp.maximum(code, 0))
@@ -398,40 +402,132 @@ def trial_times(table, lookup, built, distinct: tuple, codes: tuple, row_base, *
                    jnp.clip((cy - 1) // 2, 0, lookup.shape[2] - 1)]
         shift = q * (N // 4)
         row = (row_base - shift) % N if random_phase else q
-        return c, row, shift
+        return jnp.where(c >= 0, index[jnp.maximum(c, 0), row], -1), shift
+
+    def worse(s, carry):
+        worst, missing, dist = carry
+        code = dist[s]
+        k, shift = locate(code)
+        # The pool holds each row twice along psi, so a quarter-turned row is one slice.
+        values = jax.lax.dynamic_slice(pool, (jnp.maximum(k, 0), N - shift), (1, N)).reshape(N)
+        return (jnp.maximum(worst, jnp.where(code >= 0, values, 0)),
+                missing | ((code >= 0) & (k < 0)), dist)
 
     latest = jnp.float32(0)
     distance = jnp.int32(0)
     missing = jnp.bool_(False)
-    for dist, every in zip(distinct, codes):
-        worst = jnp.zeros(N, jnp.float32)
-        for code in dist:  # static slots: the level's distinct classes
-            c, row, shift = locate(code)
-            # The table repeats each row twice along psi, so a turned row is one slice.
-            values = jax.lax.dynamic_slice(table, (jnp.maximum(c, 0), row, N - shift),
-                                           (1, 1, N)).reshape(N)
-            worst = jnp.maximum(worst, jnp.where(code >= 0, values, 0))
-            missing |= (code >= 0) & ((c < 0) | ~built[jnp.maximum(c, 0), row])
+    for dist, count, every in zip(distinct, counts, codes):
+        worst, missing, _ = jax.lax.fori_loop(0, count, worse,
+                                              (jnp.zeros(N, jnp.float32), missing, dist))
         best = jnp.argmin(worst)  # the first of the smallest latest arrivals
         latest = jnp.maximum(latest, worst[best])
-        c, row, shift = jax.vmap(locate)(every)
-        t = table[jnp.maximum(c, 0), row, (best - shift) % N]  # the first copy
+        k, shift = jax.vmap(locate)(every)
+        t = pool[jnp.maximum(k, 0), (best - shift) % N]
         metres = jnp.where(every >= 0, speed * t, 0)
         distance += jnp.round(metres * 10).astype(jnp.int32).sum()
     return Times(jnp.round(latest * 1000).astype(jnp.int32), distance, missing)
 
 
-@partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed", "slots"))
-def chunk_times(table, lookup, built, distinct: tuple, codes: tuple, row_base, *, phase_grid: int,
-                random_phase: bool, speed: float, slots: tuple) -> Times:
-    """:func:`trial_times` over a chunk; ``slots[k]`` distinct classes are read per level."""
+@partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed"))
+def chunk_times(pool, index, lookup, distinct: tuple, counts: tuple, codes: tuple, row_base, *,
+                phase_grid: int, random_phase: bool, speed: float) -> Times:
+    """:func:`trial_times` over a chunk (``counts`` are shared by its trials)."""
     def one(dist, every, base):
-        dist = tuple(tuple(d[s] for s in range(n)) for d, n in zip(dist, slots))
-        return trial_times(table, lookup, built, dist, every, base, phase_grid=phase_grid,
+        return trial_times(pool, index, lookup, dist, counts, every, base, phase_grid=phase_grid,
                            random_phase=random_phase, speed=speed)
     return jax.vmap(one)(distinct, codes, row_base)
 
 
-def slot_bucket(count: int, cells: int) -> int:
-    """Slots for ``count`` distinct classes: the next power of two, at most ``cells``."""
-    return min(cells, 1 << max(0, (int(count) - 1).bit_length())) if count > 0 else 0
+# --- one scenario, described (mcres scenario) and the initial deployment -----------------
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One UAV's transit, world frame (metres, seconds, radians)."""
+
+    uav: int
+    level: int  # destination level
+    arrival: float  # T
+    length: float  # flown: v T
+    min_length: float  # the Dubins airplane length to the join-in pose (<= v T)
+    break_off: tuple  # (x, y, z, heading)
+    join_in: tuple
+    word: str  # the 2-D Dubins word of the path
+    case: str  # low | medium | high
+
+
+@dataclass(frozen=True)
+class Flights:
+    failure_phase: float  # phase of level 1 at t = 0 (deployment: the base heading)
+    phases: dict  # destination level -> its phase reference psi_l, radians
+    flights: list  # of Flight, by uav
+    recovery_time: float  # the latest arrival, 0 without flights
+    distance: float  # sum of v T
+
+
+def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np.ndarray,
+         uavs: list, origin_offset: np.ndarray, failure_phase: float) -> Flights:
+    """Choose each level's phase reference and describe every flight (host, world frame).
+
+    ``starts`` (B, 4) world break-off poses; ``ends_centre`` (B, 2) world destination centres;
+    the arrival search runs relative to ``origin_offset`` (B, 2), which keeps float32 exact
+    enough far from the grid origin.
+    """
+    if not uavs:
+        return Flights(failure_phase, {}, [], 0.0, 0.0)
+    local = starts.copy()
+    local[:, :2] -= origin_offset
+    T, length, join = arrivals(motion, local, ends_centre - origin_offset, levels)
+    N = motion.phase_grid
+    phases, pick = {}, np.zeros(len(uavs), np.int64)
+    for level in np.unique(levels):
+        at = levels == level
+        best = int(np.argmin(T[at].max(axis=0)))  # the first of the smallest latest arrivals
+        phases[int(level)] = 2 * np.pi * best / N
+        pick[at] = best
+    rows = np.arange(len(uavs))
+    t, d, theta = T[rows, pick], length[rows, pick], join[rows, pick]
+    radius = np.asarray(motion.radius)[levels - 1]
+    join_in = np.stack([ends_centre[:, 0] + radius * np.cos(theta),
+                        ends_centre[:, 1] + radius * np.sin(theta),
+                        np.asarray(motion.altitude)[levels - 1],
+                        np.mod(theta + np.pi / 2, 2 * np.pi)], axis=1)
+    local_join = join_in.copy()
+    local_join[:, :2] -= origin_offset
+    path = airplane_path(jnp.asarray(local, jnp.float32), jnp.asarray(local_join, jnp.float32),
+                         motion.turn_radius, motion.climb)
+    word, case = np.asarray(path.word), np.asarray(path.case)
+    flights = [Flight(int(u), int(levels[b]), float(t[b]), float(motion.speed * t[b]), float(d[b]),
+                      tuple(float(v) for v in starts[b]), tuple(float(v) for v in join_in[b]),
+                      WORDS[int(word[b])], CASES[int(case[b])]) for b, u in enumerate(uavs)]
+    return Flights(failure_phase, phases, flights, float(t.max()), float(motion.speed * t.sum()))
+
+
+def scenario_flights(motion: Motion, packing, level: list, cell: list, phi0: float) -> Flights:
+    """The transits of one scenario's movers (final ``level`` and ``cell`` per UAV, SPEC 6)."""
+    movers = [u for u, lv in enumerate(level) if lv >= 2]
+    leaf = packing.centers(1)
+    lv = np.asarray([level[u] for u in movers], dtype=np.int64)
+    dest = np.asarray([packing.origin + (np.asarray(cell[u]) + 0.5) * packing.side(level[u])
+                       for u in movers]).reshape(-1, 2)
+    starts = np.tile(break_off(motion, phi0), (len(movers), 1))
+    starts[:, :2] += leaf[movers]
+    return _fly(motion, starts, dest, lv, movers, leaf[movers], phi0)
+
+
+def deployment(motion: Motion, packing, base) -> Flights:
+    """Every UAV from the base pose (ground level) to its leaf's level-1 circle, in phase."""
+    n = packing.n_leaves
+    start = np.tile([base.x, base.y, 0.0, base.heading], (n, 1))
+    origin = np.tile([base.x, base.y], (n, 1))
+    return _fly(motion, start, packing.centers(1), np.ones(n, np.int64), list(range(n)), origin,
+                base.heading)
+
+
+def default_base(config):
+    """The config's base, or the area's south-west corner heading east."""
+    from .config import Base
+
+    if config.base is not None:
+        return config.base
+    return Base(x=min(config.area.x), y=min(config.area.y), heading=0.0)
