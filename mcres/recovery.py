@@ -385,11 +385,54 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     return list(grids) + occupant[level:], lent, lender, second
 
 
+#: Level-1 grids from this many positions on run one trial at a time under vmap, on CPU.
+MAPPED_GRID_MIN = 4096
+#: Trials side by side in each mapped step: one per core of the 2-core target.
+MAPPED_LANES = 2
+
+
 def recover(tables: Tables, failed: jax.Array, trace: bool = True) -> tuple[Outcome, Trace | None]:
     """Apply SPEC 3 to one scenario; ``failed`` is a bool mask over UAV ids, shape (n,).
 
     ``trace=False`` (the Monte Carlo) skips the per-move records and returns no Trace.
     """
+    if trace:
+        return _recover(tables, failed, True)
+    return _untraced(tables, failed), None
+
+
+@jax.custom_batching.custom_vmap
+def _untraced(tables: Tables, failed: jax.Array) -> Outcome:
+    return _recover(tables, failed, False)[0]
+
+
+@_untraced.def_vmap
+def _untraced_vmap(axis_size: int, in_batched, tables: Tables, failed: jax.Array):
+    """Vmap of :func:`_untraced`: dense over the batch, or one trial at a time for big grids.
+
+    A vmapped lending loop runs as long as the busiest trial of the batch and turns its block
+    slices into gathers and scatters over every trial's grids; on a big grid that streams the
+    whole batch's state through memory per loan. Mapped, each trial loops only over its own
+    orphans and its state stays in cache. ``MAPPED_LANES`` trials go side by side per step,
+    taken ``axis_size / lanes`` apart, so a trial axis sharded over devices stays sharded (every
+    device runs its own lanes) instead of being gathered onto each device.
+    """
+    tables_batched, failed_batched = in_batched
+    lanes = math.gcd(axis_size, MAPPED_LANES)
+    batched_tables = any(jax.tree.leaves(tables_batched))
+    if (batched_tables or not failed_batched or jax.default_backend() != "cpu"
+            or tables.exists[0].size < MAPPED_GRID_MIN):
+        axes = (jax.tree.map(lambda b: 0 if b else None, tables_batched), 0 if failed_batched else None)
+        out = jax.vmap(lambda t, f: _recover(t, f, False)[0], in_axes=axes)(tables, failed)
+    else:
+        steps = failed.reshape((lanes, axis_size // lanes) + failed.shape[1:]).swapaxes(0, 1)
+        out = jax.lax.map(jax.vmap(lambda f: _recover(tables, f, False)[0]), steps)
+        out = jax.tree.map(lambda x: x.swapaxes(0, 1).reshape((axis_size,) + x.shape[2:]), out)
+    return out, jax.tree.map(lambda _: True, out)
+
+
+def _recover(tables: Tables, failed: jax.Array, trace: bool) -> tuple[Outcome, Trace | None]:
+    """:func:`recover` itself."""
     L = tables.levels
     alive = (tables.leaf_id >= 0) & ~failed[jnp.clip(tables.leaf_id, 0, tables.n - 1)]
     occupant = [jnp.where(alive, tables.leaf_id, -1)]

@@ -503,6 +503,14 @@ def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np
     return Flights(failure_phase, phases, flights, float(t.max()), float(motion.speed * t.sum()))
 
 
+def trial_phase(motion: Motion, seed: int, trial: int) -> float:
+    """Level 1's phase at the failures of Monte-Carlo trial ``trial`` (as the engine draws it)."""
+    if motion.failure_phase is not None:
+        return motion.failure_phase
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), trial), PHASE_SALT)
+    return 2 * math.pi * int(jax.random.randint(key, (), 0, motion.phase_grid)) / motion.phase_grid
+
+
 def scenario_flights(motion: Motion, packing, level: list, cell: list, phi0: float) -> Flights:
     """The transits of one scenario's movers (final ``level`` and ``cell`` per UAV, SPEC 6)."""
     movers = [u for u, lv in enumerate(level) if lv >= 2]

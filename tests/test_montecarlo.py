@@ -71,7 +71,8 @@ def integer_totals(result):
         a = p.acc
         out.append((a.trials, a.success, a.failed, a.level_count.tolist(), a.top_level.tolist(),
                     a.moves.tolist(), a.covered_weight, a.quality_weight, a.qoc_hist.tolist(),
-                    a.leaf_uncovered.tolist(), a.leaf_high.tolist()))
+                    a.leaf_uncovered.tolist(), a.leaf_high.tolist(),
+                    a.time_ms, a.time_sq, a.distance_dm, a.time_hist.tolist()))
     return out
 
 
@@ -101,7 +102,11 @@ def test_summary_points_follow_the_contract(short_uh):
     assert [p["params"]["k"] for p in points] == [19, 60, 150]
     first = points[0]
     assert set(first) == {"params", "trials", "success", "levels_mean", "top_level_hist", "qoc",
-                          "coverage_mean", "moves_mean", "failed_mean"}
+                          "coverage_mean", "moves_mean", "failed_mean", "recovery_time",
+                          "distance_mean"}
+    times = first["recovery_time"]
+    assert set(times) == {"mean", "p05", "p50", "p95"}
+    assert 0 < times["p05"] <= times["p50"] <= times["p95"] and first["distance_mean"] > 0
     assert first["trials"] == 500 and first["failed_mean"] == 19
     lo, hi = first["success"]["ci"]
     assert lo <= first["success"]["rate"] <= hi
