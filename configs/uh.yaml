@@ -29,3 +29,5 @@ expect:
   - {metric: top_level_share.3, op: "<=", value: 0.05}
   - {metric: success_rate, op: ">=", value: 0.99, at: 100}
   - {metric: top_level_share.4, op: "<=", value: 0.05, at: 100}
+  # transitions (SPEC 6): measured p95 17.9 s at k = 19 (10,000 trials, seed 0)
+  - {metric: recovery_time_p95, op: "<=", value: 25}

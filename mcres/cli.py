@@ -156,6 +156,9 @@ def _print_table(result) -> None:
     levels = [c for c in frame.columns if c.startswith("levels_mean.")]
     table["UAVs per level"] = frame[levels].apply(
         lambda r: " ".join(f"{v:.1f}" for v in r), axis=1)
+    if "recovery_time.p95" in frame:
+        table["recovery s (p50/p95)"] = [f"{a:.1f} / {b:.1f}" for a, b in
+                                         zip(frame["recovery_time.p50"], frame["recovery_time.p95"])]
     table.index = ["headline"] + [f"sweep {k}" for k in range(1, len(table))]
     print(table.to_string())
 
@@ -245,7 +248,7 @@ def cmd_scenario(args) -> int:
         sets = [_ids(line, f"--fail-file line {k}") for k, line in enumerate(lines, 1) if line.strip()]
     else:
         sets = [_ids(args.fail or "", "--fail")]
-    docs = [scenario_document(planner, result) for result in planner.scenarios(sets, args.phase)]
+    docs = [scenario_document(planner, result) for result in planner.scenarios(sets, args.phase, flights=True)]
     if args.json:
         print(json.dumps(docs if args.fail_file else docs[0]))
     else:

@@ -83,20 +83,22 @@ class Planner:
     def timed(self) -> bool:
         return self.config.transitions.enabled and self.packing.levels >= 2
 
-    def scenario(self, failed, phase: float | None = None) -> Scenario:
+    def scenario(self, failed, phase: float | None = None, flights: bool = True) -> Scenario:
         """Apply the recovery rules to the UAVs ``failed`` (ids) with the JAX engine; with
-        transitions, time the movers' flights for level 1's phase ``phase`` at the failures
-        (default: the config's ``transitions.failure_phase``, else 0)."""
-        return self.scenarios([failed], phase)[0]
+        transitions (and ``flights``), time the movers' flights for level 1's phase ``phase``
+        at the failures (default: the config's ``transitions.failure_phase``, else 0)."""
+        return self.scenarios([failed], phase, flights)[0]
 
-    def scenarios(self, failed_sets, phase: float | None = None) -> list[Scenario]:
-        """Several failed sets through the engine in one vmapped call."""
+    def scenarios(self, failed_sets, phase: float | None = None,
+                  flights: bool = False) -> list[Scenario]:
+        """Several failed sets through the engine in one vmapped call; ``flights`` as in
+        :meth:`scenario` (off by default: timing costs about a second per scenario)."""
         masks = np.stack([self.failed_mask(s) for s in failed_sets])
         outcome, trace = jax.device_get(self._recover_batch(self.tables, jnp.asarray(masks)))
         pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
         out = [_describe(self.packing, self.tables, masks[t], pick(outcome, t), pick(trace, t))
                for t in range(len(masks))]
-        if self.timed:
+        if flights and self.timed:
             from .transitions import scenario_flights
 
             if phase is None:

@@ -17,7 +17,7 @@ def children_by_cell(packing):
 
 
 def test_no_failure_moves_nothing(uh_planner):
-    result = uh_planner.scenario([])
+    result = uh_planner.scenario([], flights=False)
     assert result.success and result.moves == [] and result.qoc == 1.0
 
 
@@ -29,7 +29,7 @@ def test_paper_scenario_promotes_fourteen(uh_planner):
     failed = []
     for ids, lose in zip(cells, [1] * 10 + [2] * 3 + [3]):
         failed += rng.sample(ids, lose)
-    result = uh_planner.scenario(failed)
+    result = uh_planner.scenario(failed, flights=False)
     assert len(failed) == 19
     assert [m.kind for m in result.moves] == ["promote"] * 14
     assert result.success
@@ -46,7 +46,7 @@ def test_interior_orphan_gets_two_uavs(campus_planner):
     ]
     assert interior
     for cell in interior:
-        result = campus_planner.scenario(cells[cell])
+        result = campus_planner.scenario(cells[cell], flights=False)
         assert [m.kind for m in result.moves] == ["lend", "lender-promote"]
         assert result.moves[0].to_cell == cell
         lender = result.moves[1].to_cell
@@ -59,7 +59,7 @@ def test_single_failure_promotes_one_sibling(uh_planner):
     for ids in cells.values():
         if len(ids) < 2:
             continue
-        result = uh_planner.scenario([ids[0]])
+        result = uh_planner.scenario([ids[0]], flights=False)
         assert [m.kind for m in result.moves] == ["promote"]
         assert result.moves[0].uav in ids and result.success
 
@@ -73,7 +73,7 @@ def test_single_failure_of_an_only_child_moves_two(campus_planner):
     ]
     assert lendable, "campus has level-2 cells with a single leaf next to a fuller one"
     for cell, u in lendable:
-        result = campus_planner.scenario([u])
+        result = campus_planner.scenario([u], flights=False)
         # the lender's UAVs each cover their own leaf once, so losing one uncovers it
         assert [m.kind for m in result.moves] == ["lend", "lender-promote"]
         assert result.moves[0].to_cell == cell and result.success
@@ -86,7 +86,7 @@ def test_success_means_the_active_loiter_disks_cover_the_area(campus_planner):
     checked = 0
     for _ in range(40):
         failed = rng.sample(range(n), rng.randint(1, n // 2))
-        doc = scenario_document(planner, planner.scenario(failed))
+        doc = scenario_document(planner, planner.scenario(failed, flights=False))
         if not doc["success"]:
             continue
         disks = [shapely.Point(u["center"]).buffer(u["loiter_radius"], quad_segs=64)
