@@ -176,7 +176,7 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
         distinct = tuple(distinct_first(c) for c in codes)
         row = (jax.random.randint(jax.random.fold_in(trial_key, PHASE_SALT), (), 0, phase_grid)
                if random_phase else jnp.int32(0))
-        return outcome, (codes, tuple(d for d, _ in distinct), tuple(c for _, c in distinct), row)
+        return outcome, (codes, *(tuple(part) for part in zip(*distinct)), row)
 
     valid = index < trials
     out, moved = jax.vmap(trial)(index)
@@ -189,8 +189,8 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
              "covered_weight", "quality_weight")}
     if moved is None:
         return rows, uncovered, high, None
-    codes, distinct, count, row = moved
-    timing = {"codes": codes, "distinct": distinct, "row": row,
+    codes, distinct, multiplicity, count, row = moved
+    timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity, "row": row,
               "count": tuple(c.max(initial=0) for c in count)}
     return rows, uncovered, high, timing
 
@@ -260,7 +260,7 @@ class Simulator:
         motion = self.classes.motion
         options = dict(phase_grid=motion.phase_grid, random_phase=motion.failure_phase is None,
                        speed=motion.speed)
-        args = (timing["distinct"], timing["count"], timing["codes"], timing["row"])
+        args = (timing["distinct"], timing["multiplicity"], timing["count"], timing["row"])
         times = chunk_times(*self.classes.device(), *args, **options)
         if bool(times.missing.any()):
             codes, row = jax.device_get((timing["codes"], timing["row"]))

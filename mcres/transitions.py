@@ -279,12 +279,20 @@ def mover_codes(mt: MoverTables, occupant: tuple) -> tuple:
     return tuple(codes)
 
 
-def distinct_first(codes: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Codes sorted with each distinct valid code once, first (then -1), and how many there are."""
-    s = jnp.sort(codes)[::-1]  # valid codes (>= 0) first, duplicates adjacent
-    repeat = jnp.concatenate([jnp.zeros(1, bool), s[1:] == s[:-1]])
-    s = jnp.where(repeat, -1, s)
-    return jnp.sort(s)[::-1], (s >= 0).sum()
+def distinct_first(codes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The distinct valid codes first (then -1), how many movers share each, and how many
+    distinct codes there are: one sort and a scatter, for any number of cells."""
+    size = codes.shape[0]
+    s = jnp.sort(codes)[::-1]  # valid codes (>= 0) first, equal codes adjacent
+    at = jnp.arange(size)
+    first = (s >= 0) & jnp.concatenate([jnp.ones(1, bool), s[1:] != s[:-1]])
+    # A run ends where the next one starts (or where the valid codes end).
+    end = jnp.where(first, at, jnp.where(s >= 0, size, (s >= 0).sum()))
+    next_start = jax.lax.cummin(jnp.concatenate([end[1:], jnp.full(1, (s >= 0).sum())]), reverse=True)
+    slot = jnp.where(first, jnp.cumsum(first) - 1, size)
+    distinct = jnp.full(size, -1, codes.dtype).at[slot].set(s, mode="drop")
+    count = jnp.zeros(size, jnp.int32).at[slot].set(next_start - at, mode="drop")
+    return distinct, count, first.sum()
 
 
 # --- the class tables --------------------------------------------------------------------
@@ -383,15 +391,14 @@ class Times(NamedTuple):
     missing: jax.Array  # (trials,) bool: a class without a table (tabulate and redo)
 
 
-def trial_times(pool, index, lookup, distinct: tuple, counts: tuple, codes: tuple, row_base, *,
-                phase_grid: int, random_phase: bool, speed: float) -> Times:
+def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, counts: tuple,
+                row_base, *, phase_grid: int, random_phase: bool, speed: float) -> Times:
     """One trial's recovery time and distance from its movers' class codes.
 
     ``distinct[k]``: level ``k + 2``'s distinct codes first, of which the first ``counts[k]``
     are read (the most any trial of the chunk has: a loop bound, not a shape, so nothing is
-    compiled again); ``codes[k]``: every mover's code over the level's cells (for the
-    distance, duplicates count); ``row_base``: the failure phase's index on the grid (random
-    phase) or 0.
+    compiled again); ``multiplicity[k]``: how many movers share each; ``row_base``: the
+    failure phase's index on the grid (random phase) or 0.
     """
     N = phase_grid
 
@@ -413,29 +420,35 @@ def trial_times(pool, index, lookup, distinct: tuple, counts: tuple, codes: tupl
         return (jnp.maximum(worst, jnp.where(code >= 0, values, 0)),
                 missing | ((code >= 0) & (k < 0)), dist)
 
-    latest = jnp.float32(0)
-    distance = jnp.int32(0)
-    missing = jnp.bool_(False)
-    for dist, count, every in zip(distinct, counts, codes):
+    def level(dist, many, count):
         worst, missing, _ = jax.lax.fori_loop(0, count, worse,
-                                              (jnp.zeros(N, jnp.float32), missing, dist))
+                                              (jnp.zeros(N, jnp.float32), jnp.bool_(False), dist))
         best = jnp.argmin(worst)  # the first of the smallest latest arrivals
-        latest = jnp.maximum(latest, worst[best])
-        k, shift = jax.vmap(locate)(every)
-        t = pool[jnp.maximum(k, 0), (best - shift) % N]
-        metres = jnp.where(every >= 0, speed * t, 0)
-        distance += jnp.round(metres * 10).astype(jnp.int32).sum()
+
+        def flown(s, total):  # every mover of a class flies the same time
+            k, shift = locate(dist[s])
+            metres = speed * pool[jnp.maximum(k, 0), (best - shift) % N]
+            return total + jnp.round(metres * 10).astype(jnp.int32) * many[s]
+
+        return worst[best], jax.lax.fori_loop(0, count, flown, jnp.int32(0)), missing
+
+    nobody = lambda *_: (jnp.float32(0), jnp.int32(0), jnp.bool_(False))  # noqa: E731
+    latest, distance, missing = jnp.float32(0), jnp.int32(0), jnp.bool_(False)
+    for dist, many, count in zip(distinct, multiplicity, counts):
+        # ``count`` is shared by the chunk, so a level nobody reaches costs nothing.
+        t, d, m = jax.lax.cond(count > 0, level, nobody, dist, many, count)
+        latest, distance, missing = jnp.maximum(latest, t), distance + d, missing | m
     return Times(jnp.round(latest * 1000).astype(jnp.int32), distance, missing)
 
 
 @partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed"))
-def chunk_times(pool, index, lookup, distinct: tuple, counts: tuple, codes: tuple, row_base, *,
-                phase_grid: int, random_phase: bool, speed: float) -> Times:
+def chunk_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, counts: tuple,
+                row_base, *, phase_grid: int, random_phase: bool, speed: float) -> Times:
     """:func:`trial_times` over a chunk (``counts`` are shared by its trials)."""
-    def one(dist, every, base):
-        return trial_times(pool, index, lookup, dist, counts, every, base, phase_grid=phase_grid,
+    def one(dist, many, base):
+        return trial_times(pool, index, lookup, dist, many, counts, base, phase_grid=phase_grid,
                            random_phase=random_phase, speed=speed)
-    return jax.vmap(one)(distinct, codes, row_base)
+    return jax.vmap(one)(distinct, multiplicity, row_base)
 
 
 # --- one scenario, described (mcres scenario) and the initial deployment -----------------
