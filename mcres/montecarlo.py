@@ -173,7 +173,7 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
         if movers is None:
             return outcome, None
         codes = mover_codes(movers, outcome.occupant)
-        distinct = tuple(distinct_first(c) for c in codes)
+        distinct = tuple(distinct_first(c, level) for level, c in enumerate(codes, start=2))
         row = (jax.random.randint(jax.random.fold_in(trial_key, PHASE_SALT), (), 0, phase_grid)
                if random_phase else jnp.int32(0))
         return outcome, (codes, *(tuple(part) for part in zip(*distinct)), row)

@@ -279,10 +279,40 @@ def mover_codes(mt: MoverTables, occupant: tuple) -> tuple:
     return tuple(codes)
 
 
-def distinct_first(codes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+def offset_width(level: int) -> int:
+    """Values of ``(c - 1) // 2`` a positive offset coordinate ``c`` can take at ``level``.
+
+    A UAV's container at level ``l`` (the level-``l`` cell it is in) is its leaf's ancestor
+    shifted by at most 2 cells per axis: a lend shifts it by one cell at most once per level (a
+    cell that borrowed holds one UAV, so it cannot lend), and the shift of the level below
+    halves to at most one cell going up. The leaf centre lies within ``2^(l-1) - 1`` half leaf
+    sides of its ancestor's centre, so ``|offset| <= 5 * 2^(l-1) - 1`` half leaf sides.
+    """
+    return 5 * 2 ** (level - 2)
+
+
+def distinct_first(codes: jax.Array, level: int) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The distinct valid codes first (then -1), how many movers share each, and how many
-    distinct codes there are: one sort and a scatter, for any number of cells."""
+    distinct codes there are.
+
+    A level's codes come from a small key space (quarter turn and positive offset, see
+    :func:`offset_width`): where it is smaller than a sort of the level's cells would cost, a
+    histogram over it does the job (big areas); otherwise one sort and a scatter.
+    """
     size = codes.shape[0]
+    width = offset_width(level)
+    keys = width * width * 4
+    if keys < size * max(1, size.bit_length()):
+        _, q, cx, cy = decode(jnp.maximum(codes, 0))
+        key = (((cx - 1) // 2) * width + (cy - 1) // 2) * 4 + q
+        many = jnp.zeros(keys, jnp.int32).at[jnp.where(codes >= 0, key, keys)].add(1, mode="drop")
+        k = np.arange(keys)
+        every = encode(level, k % 4, 2 * (k // 4 // width) + 1, 2 * (k // 4 % width) + 1)
+        present = many > 0
+        slot = jnp.where(present, jnp.cumsum(present) - 1, keys)
+        distinct = jnp.full(keys, -1, codes.dtype).at[slot].set(jnp.asarray(every, codes.dtype),
+                                                                 mode="drop")
+        return distinct, jnp.zeros(keys, jnp.int32).at[slot].set(many, mode="drop"), present.sum()
     s = jnp.sort(codes)[::-1]  # valid codes (>= 0) first, equal codes adjacent
     at = jnp.arange(size)
     first = (s >= 0) & jnp.concatenate([jnp.ones(1, bool), s[1:] != s[:-1]])
@@ -313,7 +343,7 @@ class ClassTables:
 
     def __init__(self, motion: Motion, levels: int):
         self.motion = motion
-        self.width = 5 * 2 ** max(levels - 2, 0) + 1  # |offset| < 5 * 2^(l-1) half sides
+        self.width = offset_width(max(levels, 2))  # the widest level's (see offset_width)
         self.lookup = np.full((max(levels - 1, 1), self.width, self.width), -1, np.int32)
         self.rows = len(motion.row_phases)
         self.index = np.full((64, self.rows), -1, np.int32)
