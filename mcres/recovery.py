@@ -26,6 +26,7 @@ exact integer sums: results do not depend on how trials are batched.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -312,6 +313,55 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     for di, dj in NEIGHBOUR_OFFSETS:
         can_lend |= padded[1 + dj: 1 + dj + rows, 1 + di: 1 + di + cols] >= 2
     orphan &= can_lend.ravel()
+    dtype = occupant[0].dtype
+    none = jnp.full((cells,), -1, dtype)
+    if record:
+        records = (none, jnp.full((cells,), -1, jnp.int32), none)
+    else:
+        records = (jnp.int32(0), jnp.int32(0), jnp.int32(0))
+    carry = (occupant[:level], inside, orphan, jnp.int32(0)) + records
+    grids, _, _, _, lent, lender, second = _lend_loop(level, record)(tables, carry)
+    return list(grids) + occupant[level:], lent, lender, second
+
+
+@functools.cache
+def _lend_loop(level: int, record: bool):
+    """The loop of step B at ``level``: ``loop(tables, carry) -> carry``, one orphan per step.
+
+    Vmapped, a while loop with a per-trial condition runs until the last trial is done and,
+    every step, selects each trial's whole carry (all its grids) between the old and the new
+    value, which costs more than the step itself. A step of a finished trial changes nothing
+    (its orphans are used up), so the batched loop here runs the vmapped step on every trial,
+    with one condition for the batch and no selects.
+    """
+    def loop(tables, carry):
+        return jax.lax.while_loop(*_lend_step(tables, level, record), carry)
+
+    batchable = jax.custom_batching.custom_vmap(loop)
+
+    @batchable.def_vmap
+    def _(axis_size, in_batched, tables, carry):
+        tables_batched, carry_batched = in_batched
+        if any(jax.tree.leaves(tables_batched)):
+            axes = jax.tree.map(lambda b: 0 if b else None, (tables_batched, carry_batched))
+            out = jax.vmap(loop, in_axes=axes)(tables, carry)
+        else:
+            carry = jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + x.shape),
+                                 carry, carry_batched)
+            cond, body = _lend_step(tables, level, record)
+            out = jax.lax.while_loop(lambda c: jax.vmap(cond)(c).any(), jax.vmap(body), carry)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return batchable
+
+
+def _lend_step(tables: Tables, level: int, record: bool):
+    """``(cond, body)`` of the lending loop; the carry is (grids of levels 1..``level``,
+    row-major ``inside`` and ``orphan``, the next cell to visit, then the records or counts)."""
+    L = tables.levels
+    scale = 2 ** (L + 1 - level)
+    rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
+    cells = rows * cols
     address = tables.address[level - 2]
     depths = [level - lv for lv in range(1, level + 1)]
     tail = (1,) * (L + 3 - level)  # the address axes: fixed to the lender
@@ -320,11 +370,10 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     n_ranks = tables.n_ranks[level - 2]
     lend_rank = tables.lend_rank[level - 2]
     self_rank = list(tables.self_rank[level - 2])
-    dtype = occupant[0].dtype
-    none = jnp.full((cells,), -1, dtype)
+    dtype = tables.leaf_id.dtype
 
     def body(carry):
-        grids, inside, start, lent, lender, second = carry
+        grids, inside, orphan, start, lent, lender, second = carry
         remaining = orphan & (index >= start)
         active = remaining.any()
         s = jnp.argmax(remaining)
@@ -361,9 +410,10 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
 
         grids = [jax.lax.dynamic_update_slice(g, blk.reshape(sz), st)
                  for g, blk, sz, st in zip(grids, blocks, sizes, starts)]
-        top = grids[-1].ravel()
-        q = perm[s]
-        grids[-1] = top.at[q].set(jnp.where(has, x1, top[q])).reshape(grids[-1].shape)
+        # The orphan's cell by its quadtree address: a flat index would reshape the grid,
+        # which makes XLA copy it between layouts every step.
+        o = tuple(address[s])
+        grids[-1] = grids[-1].at[o].set(jnp.where(has, x1, grids[-1][o]))
         inside = inside.at[lf].add(-has.astype(dtype))
         inside = inside.at[s].set(jnp.where(has, 1, inside[s]))
         if record:
@@ -372,17 +422,12 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
             second = second.at[s].set(jnp.where(need2, x2, second[s]))
         else:
             lent, second = lent + has, second + need2
-        return grids, inside, jnp.where(active, s + 1, cells), lent, lender, second
+        return grids, inside, orphan, jnp.where(active, s + 1, cells), lent, lender, second
 
     def cond(carry):
-        return (orphan & (index >= carry[2])).any()
+        return (carry[2] & (index >= carry[3])).any()
 
-    if record:
-        carry = (occupant[:level], inside, jnp.int32(0), none, jnp.full((cells,), -1, jnp.int32), none)
-    else:
-        carry = (occupant[:level], inside, jnp.int32(0), jnp.int32(0), jnp.int32(0), jnp.int32(0))
-    grids, _, _, lent, lender, second = jax.lax.while_loop(cond, body, carry)
-    return list(grids) + occupant[level:], lent, lender, second
+    return cond, body
 
 
 #: Level-1 grids from this many positions on run one trial at a time under vmap, on CPU.

@@ -1,0 +1,87 @@
+"""The engine's fast paths give exactly what the plain paths give."""
+
+import random
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mcres.failures as failures
+import mcres.recovery as recovery
+from mcres import reference
+from mcres.failures import build_failure_tables
+
+
+def masks_of(planner, count, seed):
+    """Random failed sets, a third of them runs of neighbouring ids (they make orphans)."""
+    rng, n = random.Random(seed), planner.packing.n_leaves
+    scenarios = []
+    for t in range(count):
+        if t % 3 == 2:
+            start = rng.randrange(n)
+            scenarios.append(sorted({(start + d) % n for d in range(rng.randint(1, n // 4))}))
+        else:
+            scenarios.append(sorted(rng.sample(range(n), rng.randint(1, n))))
+    return scenarios, jnp.asarray(np.stack([planner.failed_mask(s) for s in scenarios]))
+
+
+def untraced(tables, masks):
+    """A fresh jit, so each call traces with the module's current settings."""
+    return jax.jit(jax.vmap(lambda m: recovery.recover(tables, m, trace=False)[0]))(masks)
+
+
+def assert_same_outcomes(a, b):
+    for name, x, y in zip(a._fields, a, b):
+        for u, v in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
+            assert u.dtype == v.dtype and u.shape == v.shape, name
+            assert (np.asarray(u) == np.asarray(v)).all(), name
+
+
+@pytest.mark.parametrize("count", [64, 63])  # two lanes, and one lane for an odd batch
+def test_mapped_path_gives_the_dense_results(campus_planner, monkeypatch, count):
+    tables = campus_planner.tables
+    scenarios, masks = masks_of(campus_planner, count, seed=11)
+    dense = untraced(tables, masks)
+    monkeypatch.setattr(recovery, "MAPPED_GRID_MIN", 0)
+    mapped = untraced(tables, masks)
+    assert_same_outcomes(mapped, dense)
+    for t, failed in enumerate(scenarios[:20]):
+        want = reference.recover(campus_planner.packing, failed)
+        assert bool(mapped.success[t]) == want.success
+        assert [int(v) for v in mapped.levels[t]] == [want.levels[lv] for lv in range(1, 5)]
+
+
+def test_batched_lending_loop_matches_one_scenario_at_a_time(uh_planner):
+    tables = uh_planner.tables
+    _, masks = masks_of(uh_planner, 48, seed=5)
+    batched = untraced(tables, masks)
+    one = jax.jit(lambda m: recovery.recover(tables, m, trace=False)[0])
+    singles = [one(m) for m in masks]
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *singles)
+    assert int(batched.moves[:, 1].sum()) > 0  # the scenarios do lend
+    assert_same_outcomes(batched, stacked)
+
+
+def test_floyd_words_are_the_trial_keys_bits(uh_planner):
+    n = uh_planner.packing.n_leaves
+    key = jax.random.fold_in(jax.random.key(3), 17)
+    words = failures._words(key, jnp.int32(n - 40), 40)
+    assert (np.asarray(words) == np.asarray(jax.random.bits(key, (n,), jnp.uint32))[n - 40:]).all()
+
+
+def test_k_of_n_paths_agree_across_block_boundaries(uh_planner, monkeypatch):
+    tables = build_failure_tables(uh_planner.packing)
+    keys = jax.vmap(lambda t: jax.random.fold_in(jax.random.key(9), t))(jnp.arange(300))
+
+    def draw(k):
+        return np.asarray(jax.jit(jax.vmap(
+            lambda key: failures.k_of_n(key, tables, {"k": jnp.int32(k)})))(keys))
+
+    ks = (0, 1, 7, 8, 9, 127, 128, 129, 153)
+    bitset = {k: draw(k) for k in ks}
+    monkeypatch.setattr(failures, "BITSET_MAX_N", 0)
+    for k in ks:
+        mask = draw(k)
+        assert (mask.sum(axis=1) == k).all(), k
+        assert (mask == bitset[k]).all(), k
