@@ -2,7 +2,8 @@
 
 Every function takes objects of the Python API (a :class:`~mcres.packing.Packing`, the
 config's :class:`~mcres.config.Vehicle`, a :class:`~mcres.scenario.Scenario`, Monte-Carlo
-:class:`~mcres.montecarlo.Point` objects or their ``summary.json`` dicts), never file paths,
+:class:`~mcres.montecarlo.Point` objects or their ``summary.json`` dicts, the transitions'
+:class:`~mcres.transitions.Motion` and :class:`~mcres.transitions.Flights`), never file paths,
 so a notebook draws them from a fresh ``simulate`` exactly as the report draws them from a
 saved run::
 
@@ -19,27 +20,34 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
 import matplotlib as mpl
 import numpy as np
-from matplotlib.collections import EllipseCollection, PolyCollection
+from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.figure import Figure, FigureBase
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch
 from matplotlib.patches import Polygon as PolygonPatch
+from mpl_toolkits.mplot3d.art3d import Line3DCollection
 from scipy import stats as _stats
 
-from .config import Vehicle
-from .montecarlo import HIST_BINS, KINDS, Point
+from .config import Base, Vehicle
+from .dubins import CASES, WORDS, airplane_path, sample_airplane_path
+from .montecarlo import HIST_BINS, KINDS, TIME_BIN_MS, Point
 from .packing import Packing
 from .scenario import Scenario
-from .stats import hist_quantile
+from .stats import hist_quantile, time_quantile
+from .transitions import Flight, Flights, Motion
 
 #: One colour per altitude level (index l-1): the Okabe-Ito palette, which stays distinct
 #: for colour-blind readers; black is left out because failed UAVs are drawn dark.
 LEVEL_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#D55E00",
                  "#CC79A7", "#56B4E9", "#F0E442", "#999933")
 FAILED_COLOUR = "#303030"
+TIME_COLOUR = "#B2182B"  # recovery times, in every figure
 ACTIVE_FILL = "#D9D9D9"
 AREA_FILL = "#F3F3F3"
 BAND_ALPHA = 0.25
@@ -335,8 +343,9 @@ def scenario_panels(packing: Packing, vehicle: Vehicle, scenario: Scenario,
 @_styled
 def resilience_curves(points: list[dict], param: str, fleet_size: int,
                       headline: dict | None = None, fig: FigureBase | None = None) -> FigureBase:
-    """Success rate (with its interval band), mean UAVs per level (stacked) and QoC loss
-    (median, 5-95 % band) against the swept failure parameter.
+    """Success rate (with its interval band), mean UAVs per level (stacked), QoC loss
+    (median, 5-95 % band) and, where the points carry it (SPEC 6), the recovery time (mean
+    and 95 % of trials, seconds) against the swept failure parameter.
 
     ``points`` are point summaries (``summary.json`` / ``RunResult.summary()["points"]``), in
     any order; ``param`` is the swept field (``failures.k``, ``failures.p``, ...); with one
@@ -353,8 +362,11 @@ def resilience_curves(points: list[dict], param: str, fleet_size: int,
     L = len(pts[0]["levels_mean"])
     single = len(pts) == 1
 
-    fig = _figure(7.5, 8.4, fig)
-    ax_s, ax_l, ax_q = fig.subplots(3, 1, sharex=True)
+    # Recovery time (SPEC 6) gets a fourth panel when the points carry it and form a curve.
+    timed = not single and all("recovery_time" in p for p in pts)
+    fig = _figure(7.5, 10.8 if timed else 8.4, fig)
+    axes = list(fig.subplots(4 if timed else 3, 1, sharex=True))
+    ax_s, ax_l, ax_q = axes[:3]
 
     if single:
         ax_s.errorbar(xs, rate, yerr=np.maximum([rate - lo, hi - rate], 0.0), fmt="o",
@@ -411,7 +423,16 @@ def resilience_curves(points: list[dict], param: str, fleet_size: int,
     ax_q.set_ylim(-0.03 * top, top * 1.12)  # a loss of exactly 0 stays off the axis line
     ax_q.set_ylabel("QoC loss = 1 - QoC")
     ax_q.set_title("Quality-of-coverage loss")
-    ax_q.set_xlabel(PARAM_LABELS.get(name, name))
+    if timed:
+        ax_t = axes[3]
+        t_mean = np.array([p["recovery_time"]["mean"] for p in pts])
+        t_p95 = np.array([p["recovery_time"]["p95"] for p in pts])
+        ax_t.plot(xs, t_p95, "s--", color=TIME_COLOUR, ms=3.5, lw=1.1, label="95 % of trials")
+        ax_t.plot(xs, t_mean, "o-", color=TIME_COLOUR, ms=3.5, lw=1.3, label="mean")
+        ax_t.set_ylim(0, max(float(t_p95.max()), 1.0) * 1.12)
+        ax_t.set_ylabel("recovery time (s)")
+        ax_t.set_title("Recovery time (latest arrival)")
+    axes[-1].set_xlabel(PARAM_LABELS.get(name, name))
 
     if single:
         pad = _single_window(xs[0])
@@ -423,11 +444,11 @@ def resilience_curves(points: list[dict], param: str, fleet_size: int,
         ax_q.set_xlim(xs[0] - 0.02 * span, xs[-1] + 0.02 * span)
     if headline is not None and name in headline["params"] and not single:
         h = float(headline["params"][name])
-        for ax in (ax_s, ax_l, ax_q):
+        for ax in axes:
             ax.axvline(h, color="0.2", lw=0.9, linestyle=(0, (2, 2)), zorder=0.5,
                        label=f"headline ({setting_label({name: h})})" if ax is ax_s else None)
     _share_axis(ax_s, name, fleet_size)
-    for ax in (ax_s, ax_l, ax_q):
+    for ax in axes:
         ax.grid(True, color="0.9", lw=0.6)
         ax.set_axisbelow(True)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
@@ -667,4 +688,423 @@ def convergence(point: Point, fig: FigureBase | None = None) -> FigureBase:
     ax.grid(True, which="both", color="0.92", lw=0.5)
     ax.set_axisbelow(True)
     fig.legend(loc="outside lower center", ncols=2, frameon=False, fontsize=8)
+    return fig
+
+
+# --- 8. recovery time ------------------------------------------------------------------------
+
+
+@_styled
+def recovery_time_distribution(point: Point, fig: FigureBase | None = None) -> FigureBase:
+    """At one setting (SPEC 6): the distribution of the recovery time (the latest arrival of a
+    trial's movers, seconds) over its trials, median / 95 % / mean marked, and its cumulative
+    distribution. Drawn from the accumulator's 10 ms histogram."""
+    acc = point.acc
+    hist = np.asarray(acc.time_hist)
+    n = int(hist.sum())
+    step = TIME_BIN_MS / 1000  # seconds per histogram bin
+    fig = _figure(9.0, 3.9, fig)
+    ax_h, ax_c = fig.subplots(1, 2)
+    occupied = np.nonzero(hist)[0]
+    first, last = int(occupied[0]), int(occupied[-1])
+    group = max(1, math.ceil((last - first + 1) / 45))
+    starts = np.arange(first, last + 1, group)
+    counts = np.add.reduceat(hist[first:last + 1], starts - first)
+    low, high = first * step, (last + 1) * step
+    # A single bar or a narrow spread still needs a window of a few seconds to read.
+    span = max(high - low, 2.0)
+    ax_h.bar(starts * step, counts / n, width=group * step, align="edge", color=TIME_COLOUR,
+             alpha=0.85, edgecolor=TIME_COLOUR, lw=0.3, label="trials")
+    p50, p95 = time_quantile(hist, 0.5), time_quantile(hist, 0.95)
+    mean = acc.time_ms / acc.trials / 1000
+    for value, style, label in [(p50, "-", "median"), (p95, ":", "95 % of trials"),
+                                (mean, "--", "mean")]:
+        ax_h.axvline(value, color="black", lw=1.0, linestyle=style, label=f"{label} {value:.2f} s")
+    centre = (low + high) / 2
+    left = max(centre - 0.56 * span, -0.02 * span)
+    ax_h.set_xlim(left, left + 1.12 * span)
+    ax_h.set_ylim(0, (counts / n).max() * 1.2)
+    ax_h.set_xlabel(f"recovery time (s, bins of {group * TIME_BIN_MS} ms)")
+    ax_h.set_ylabel("share of trials")
+    ax_h.set_title(f"Recovery time (latest arrival)\nmedian {p50:.2f} s, 95 %: {p95:.2f} s")
+    ax_h.legend(loc="upper right", frameon=True, framealpha=0.9, fontsize=8)
+    if last == 0:
+        ax_h.annotate(f"all {n:,} trials: no UAV moves", (0, 1), xytext=(6, -14),
+                      textcoords="offset points", fontsize=8)
+
+    edges = np.arange(first, last + 2) * step
+    cdf = np.r_[0.0, np.cumsum(hist[first:last + 1]) / n]
+    ax_c.plot(edges, cdf, color=TIME_COLOUR, lw=1.4)
+    for q, style in [(0.5, "-"), (0.95, ":")]:
+        ax_c.axhline(q, color="0.6", lw=0.7, linestyle=style)
+    ax_c.set_xlim(ax_h.get_xlim())
+    ax_c.set_ylim(0, 1.03)
+    ax_c.set_xlabel("recovery time t (s)")
+    ax_c.set_ylabel("share of trials recovered by t")
+    ax_c.set_title(f"Cumulative\nmean distance flown {acc.distance_dm / acc.trials / 10:,.0f} m "
+                   f"per trial (all movers)")
+    for ax in (ax_h, ax_c):
+        ax.grid(True, color="0.9", lw=0.6)
+        ax.set_axisbelow(True)
+    fig.suptitle(f"{setting_label(point.params)}: {acc.trials:,} trials", fontsize=10)
+    return fig
+
+
+# --- 9-11. transit paths (SPEC 6) ------------------------------------------------------------
+
+#: Poses sampled along every drawn path, evenly spaced in horizontal distance.
+PATH_SAMPLES = 400
+#: Paths are sampled in batches of this many, so any number of flights uses one program.
+_PATH_BATCH = 64
+#: The most paths a figure draws; a larger set is drawn as an evenly spaced subset.
+MAX_PATHS = 300
+#: The pieces of a Dubins airplane path in flight order, as :func:`sample_airplane_path`
+#: flies them: start helix, start extra arc, the three Dubins segments, end arc, end helix.
+PIECES = ("helix", "extra arc", "Dubins 1", "Dubins 2", "Dubins 3", "extra arc", "helix")
+#: Colours of helix, extra arc and the Dubins turns (L, R) and straight (S), apart from the
+#: level colours the circles of the same figure use.
+PIECE_COLOURS = {"helix": "#8C510A", "extra arc": "black", "L": "#542788", "R": "#C51B7D",
+                 "S": "0.45"}
+
+
+@dataclass(frozen=True)
+class FlightPaths:
+    """Sampled shortest Dubins airplane paths of some flights, world frame (metres, radians).
+
+    ``poses[f, i]``: (x, y, z, heading) of flight ``f`` after ``i / (n - 1)`` of its
+    horizontal length; ``pieces[f]``: the horizontal lengths of its pieces (:data:`PIECES`).
+    The path is the shortest one to the join-in pose (length ``Flight.min_length``); the
+    slack ``v T - D`` a UAV flies off on top of it is not drawn.
+    """
+
+    flights: list  # the Flight of each row
+    poses: np.ndarray  # (F, n, 4)
+    pieces: np.ndarray  # (F, 7)
+    word: list  # 2-D Dubins word per flight
+    case: list  # low | medium | high
+    radius: np.ndarray  # (F,) turn radius of helix and Dubins part
+    helix_turns: np.ndarray  # (F,)
+    climb_angle: np.ndarray  # (F,) radians
+
+
+@functools.partial(jax.jit, static_argnames="n")
+def _sample_paths(q0, q1, radius, climb, *, n):
+    path = airplane_path(q0, q1, radius, climb)
+    return path, sample_airplane_path(q0, path, n)
+
+
+def flight_paths(motion: Motion, flights: list, samples: int = PATH_SAMPLES) -> FlightPaths:
+    """The paths of ``flights`` (:class:`mcres.transitions.Flight`), sampled for drawing.
+
+    Each is computed relative to its break-off point, where float32 is exact enough."""
+    if not flights:
+        return FlightPaths([], np.zeros((0, samples, 4)), np.zeros((0, 7)), [], [],
+                           np.zeros(0), np.zeros(0, int), np.zeros(0))
+    q0 = np.array([f.break_off for f in flights], float).reshape(-1, 4)
+    q1 = np.array([f.join_in for f in flights], float).reshape(-1, 4)
+    origin = q0[:, :2].copy()
+    q0[:, :2] -= origin
+    q1[:, :2] -= origin
+    parts, poses = [], []
+    for lo in range(0, len(flights), _PATH_BATCH):
+        hi = min(len(flights), lo + _PATH_BATCH)
+        fill = _PATH_BATCH - (hi - lo)
+        pad = lambda x: np.concatenate([x[lo:hi], np.repeat(x[hi - 1:hi], fill, 0)])  # noqa: E731
+        path, pose = jax.device_get(_sample_paths(
+            jnp.asarray(pad(q0), jnp.float32), jnp.asarray(pad(q1), jnp.float32),
+            jnp.float32(motion.turn_radius), jnp.float32(motion.climb), n=samples))
+        parts.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[: hi - lo], path))
+        poses.append(np.asarray(pose, float)[: hi - lo])
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    poses = np.concatenate(poses)
+    poses[..., :2] += origin[:, None, :]
+    climb = cat("dz") > 0
+    radius = cat("radius").astype(float)
+    helix = 2 * np.pi * cat("helix_turns") * radius
+    extra = cat("extra_arc").astype(float)
+    segments = cat("segments").astype(float)
+    zero = np.zeros_like(helix)
+    pieces = np.stack([np.where(climb, helix, zero), np.where(climb, extra, zero),
+                       *segments.T, np.where(climb, zero, extra), np.where(climb, zero, helix)],
+                      axis=1)
+    return FlightPaths(list(flights), poses, pieces, [WORDS[int(w)] for w in cat("word")],
+                       [CASES[int(c)] for c in cat("case")], radius, cat("helix_turns"),
+                       cat("climb_angle").astype(float))
+
+
+def subset(count: int, limit: int | None = None) -> np.ndarray:
+    """At most ``limit`` (default :data:`MAX_PATHS`) indices of ``range(count)``, evenly
+    spaced, first and last included."""
+    limit = MAX_PATHS if limit is None else limit
+    if count <= limit:
+        return np.arange(count)
+    return np.unique(np.round(np.linspace(0, count - 1, limit)).astype(int))
+
+
+def longest_flight(flights: Flights) -> Flight:
+    """The flight that arrives last (ties: the lowest UAV id)."""
+    return max(flights.flights, key=lambda f: (f.arrival, -f.uav))
+
+
+def _circle_centre(pose, radius: float) -> np.ndarray:
+    """The centre of the counter-clockwise circle of ``radius`` that ``pose`` is tangent to."""
+    theta = pose[3] - np.pi / 2
+    return np.array([pose[0] - radius * np.cos(theta), pose[1] - radius * np.sin(theta)])
+
+
+def _ring(centre, radius: float, z: float | None = None, points: int = 97) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, points)
+    xy = np.stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)], axis=1)
+    return xy if z is None else np.column_stack([xy, np.full(points, z)])
+
+
+def _unique_circles(flights: list, motion: Motion) -> dict:
+    """Per destination level: the distinct destination circle centres of ``flights``."""
+    found: dict = {}
+    for f in flights:
+        centre = _circle_centre(f.join_in, motion.radius[f.level - 1])
+        found.setdefault(f.level, {})[tuple(np.round(centre, 3))] = centre
+    return {lv: np.array(list(c.values())) for lv, c in sorted(found.items())}
+
+
+@_styled
+def transition_paths(packing: Packing, motion: Motion, flights: Flights,
+                     paths: FlightPaths | None = None, fig: FigureBase | None = None) -> FigureBase:
+    """The example's transitions in 3-D (the paper's Fig. 5): every mover's shortest Dubins
+    airplane path from its break-off pose on its level-1 circle to its join-in pose on its
+    destination circle, coloured by destination level, with those circles at their altitudes.
+
+    ``paths``: the sampled paths to draw (default: :func:`flight_paths` of at most
+    :data:`MAX_PATHS` of the flights, evenly spaced)."""
+    if paths is None:
+        paths = flight_paths(motion, [flights.flights[i] for i in subset(len(flights.flights))])
+    fig = _figure(9.0, 6.6, fig)
+    ax = fig.add_subplot(projection="3d")
+    area = np.asarray(packing.area.exterior.coords)
+    ax.plot(area[:, 0], area[:, 1], 0.0, color="black", lw=0.9)
+    handles = [Line2D([], [], color="black", lw=0.9, label="area outline (ground)")]
+    r1, h1 = motion.radius[0], motion.altitude[0]
+    starts = np.array([_circle_centre(f.break_off, r1) for f in paths.flights])
+    ax.add_collection3d(Line3DCollection([_ring(c, r1, h1) for c in starts],
+                                         colors=level_colour(1), lw=0.7, alpha=0.8))
+    handles.append(Line2D([], [], color=level_colour(1), lw=0.8,
+                          label=f"movers' level-1 circles (h = {h1:g} m)"))
+    levels = [f.level for f in paths.flights]
+    for level, centres in _unique_circles(paths.flights, motion).items():
+        colour = level_colour(level)
+        r, h = motion.radius[level - 1], motion.altitude[level - 1]
+        ax.add_collection3d(Line3DCollection([_ring(c, r, h) for c in centres], colors=colour,
+                                             lw=1.3, linestyles="--"))
+        movers = sum(f.level == level for f in flights.flights)
+        handles.append(Line2D([], [], color=colour, lw=1.6,
+                              label=f"to level {level}: {movers} mover{'s' * (movers != 1)}, "
+                                    f"circles r = {r:g} m at h = {h:g} m (dashed)"))
+    ax.add_collection3d(Line3DCollection(list(paths.poses[..., :3]),
+                                         colors=[level_colour(lv) for lv in levels], lw=1.2))
+    q0 = np.array([f.break_off for f in paths.flights])
+    q1 = np.array([f.join_in for f in paths.flights])
+    ax.scatter(q0[:, 0], q0[:, 1], q0[:, 2], color="black", s=9, depthshade=False)
+    ax.scatter(q1[:, 0], q1[:, 1], q1[:, 2], color=[level_colour(lv) for lv in levels], s=26,
+               marker="^", edgecolor="black", linewidths=0.5, depthshade=False)
+    handles += [Line2D([], [], color="black", marker="o", ms=4, lw=0, label="break-off (t = 0)"),
+                Line2D([], [], color="0.6", marker="^", ms=6, mec="black", lw=0,
+                       label="join-in (t = arrival)")]
+    pts = np.concatenate([paths.poses[..., :2].reshape(-1, 2), area[:, :2]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    for level, centres in _unique_circles(paths.flights, motion).items():
+        lo = np.minimum(lo, centres.min(axis=0) - motion.radius[level - 1])
+        hi = np.maximum(hi, centres.max(axis=0) + motion.radius[level - 1])
+    top = max(motion.altitude[lv - 1] for lv in set(levels))
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(0, top * 1.05)
+    size = hi - lo
+    ax.set_box_aspect((size[0], size[1], 0.5 * size.max()), zoom=1.2)
+    ax.set_zticks(sorted({0.0, h1, *(motion.altitude[lv - 1] for lv in set(levels))}))
+    ax.view_init(elev=24, azim=-62)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("altitude (m)")
+    drawn = len(paths.flights)
+    every = (f"{drawn} of {len(flights.flights)} movers drawn" if drawn < len(flights.flights)
+             else f"{drawn} mover{'s' if drawn != 1 else ''}")
+    ax.set_title(f"Transitions of the example: {every}; recovered after "
+                 f"{flights.recovery_time:.2f} s (latest arrival)")
+    fig.legend(handles=handles, loc="outside lower center", ncols=2, frameon=False, fontsize=8)
+    return fig
+
+
+def _arrow(ax, pose, length: float, colour: str) -> None:
+    """A heading arrow of ``length`` metres at a pose (plan view)."""
+    x, y, heading = pose[0], pose[1], pose[3]
+    tip = (x + length * np.cos(heading), y + length * np.sin(heading))
+    ax.add_patch(FancyArrowPatch((x, y), tip, arrowstyle="-|>", mutation_scale=11, lw=1.2,
+                                 color=colour, zorder=9))
+
+
+def _piece_runs(paths: FlightPaths, row: int):
+    """Per drawn piece of flight ``row``: (name, letter, start, end) in horizontal metres."""
+    bounds = np.r_[0.0, np.cumsum(paths.pieces[row])]
+    word = paths.word[row]
+    runs = []
+    for k, name in enumerate(PIECES):
+        if paths.pieces[row, k] <= 1e-6 * bounds[-1]:
+            continue
+        letter = word[k - 2] if 2 <= k <= 4 else name
+        runs.append((name, letter, bounds[k], bounds[k + 1]))
+    return runs
+
+
+@_styled
+def transition_detail(motion: Motion, flights: Flights, uav: int | None = None,
+                      fig: FigureBase | None = None) -> FigureBase:
+    """One transition with its pieces marked (the paper's Fig. 2): in plan view and as altitude
+    against horizontal distance flown. ``uav``: whose flight (default: the latest to arrive,
+    :func:`longest_flight`). Marks break-off and join-in, the helix turns, extra arc and
+    Dubins segments (:data:`PIECES`), the destination circle and the slot the UAV joins: it
+    sits at the level's phase reference ``psi_l`` at ``t = 0`` and moves with the level until
+    the arrival."""
+    flight = (longest_flight(flights) if uav is None
+              else next(f for f in flights.flights if f.uav == uav))
+    paths = flight_paths(motion, [flight])
+    poses = paths.poses[0]
+    total = paths.pieces[0].sum()
+    s = np.linspace(0.0, total, len(poses))
+    level = flight.level
+    r, r1 = motion.radius[level - 1], motion.radius[0]
+    colour = level_colour(level)
+    centre = _circle_centre(flight.join_in, r)
+    fig = _figure(11.0, 5.8, fig)
+    ax_p, ax_z = fig.subplots(1, 2, width_ratios=[1.25, 1.0])
+
+    ax_p.plot(*_ring(centre, r).T, color=colour, lw=1.3, linestyle="--",
+              label=f"destination circle: level {level}, r = {r:g} m")
+    ax_p.plot(*_ring(_circle_centre(flight.break_off, r1), r1).T, color=level_colour(1), lw=0.9,
+              label=f"level-1 circle it leaves, r = {r1:g} m")
+    psi = flights.phases[level]
+    sweep = motion.speed * flight.arrival / r  # radians the slot turns while the UAV flies
+    arc = psi + np.linspace(0.0, min(sweep, 2 * np.pi), 120)
+    ax_p.plot(centre[0] + r * np.cos(arc), centre[1] + r * np.sin(arc), color=colour, lw=4.0,
+              alpha=0.25, solid_capstyle="butt",
+              label=f"slot's travel during T ({sweep / (2 * np.pi):.2f} turns)")
+    ax_p.plot(centre[0] + r * np.cos(psi), centre[1] + r * np.sin(psi), "o", ms=8, mfc="white",
+              mec=colour, mew=1.6, zorder=8, label=f"slot at t = 0 (ψ = {np.degrees(psi):.1f}°)")
+
+    def draw(ax, xs, ys, boundaries: bool):
+        for name, letter, a, b in _piece_runs(paths, 0):
+            # The samples inside the piece and one either side, so the pieces join up.
+            lo = max(int(np.searchsorted(s, a)) - 1, 0)
+            hi = min(int(np.searchsorted(s, b, side="right")) + 1, len(s))
+            piece_colour = PIECE_COLOURS[letter]
+            if name == "helix":
+                turns = int(paths.helix_turns[0])
+                label = f"helix: {turns} turn{'s' * (turns != 1)}, {b - a:.0f} m"
+            elif name == "extra arc":
+                label = f"extra arc: {b - a:.0f} m"
+            else:
+                label = f"{name}: {letter}, {b - a:.0f} m"
+            ax.plot(xs[lo:hi], ys[lo:hi], color=piece_colour, lw=2.2, label=label, zorder=6)
+            if boundaries and b < total:
+                ax.plot(np.interp(b, s, xs), np.interp(b, s, ys), "|", color="black", ms=9,
+                        mew=1.4, zorder=7)
+
+    draw(ax_p, poses[:, 0], poses[:, 1], boundaries=True)
+    for name, letter, a, b in _piece_runs(paths, 0):
+        mid = (a + b) / 2
+        tag = {"helix": "H", "extra arc": "E"}.get(name, name[-1])
+        ax_p.annotate(tag, (np.interp(mid, s, poses[:, 0]), np.interp(mid, s, poses[:, 1])),
+                      xytext=(5, 5), textcoords="offset points", fontsize=8, fontweight="bold",
+                      color=PIECE_COLOURS[letter], zorder=10,
+                      bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
+    ax_p.plot(*flight.break_off[:2], "s", ms=7, color="black", zorder=9, label="break-off (t = 0)")
+    ax_p.plot(*flight.join_in[:2], "*", ms=13, color=colour, mec="black", mew=0.6, zorder=9,
+              label=f"join-in (t = T = {flight.arrival:.2f} s)")
+    start_circle = _ring(_circle_centre(flight.break_off, r1), r1)
+    pts = np.concatenate([poses[:, :2], _ring(centre, r), start_circle])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.06 * (hi - lo).max()
+    ax_p.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax_p.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax_p.set_aspect("equal")
+    for pose, c in ((flight.break_off, "black"), (flight.join_in, colour)):
+        _arrow(ax_p, pose, 0.07 * (hi - lo).max(), c)
+    ax_p.set_xlabel("x (m)")
+    ax_p.set_ylabel("y (m)")
+    ax_p.set_title(f"UAV {flight.uav}: level 1 → level {level}, plan view")
+
+    draw(ax_z, s, poses[:, 2], boundaries=False)
+    for _, _, a, b in _piece_runs(paths, 0)[1:]:
+        ax_z.axvline(a, color="0.75", lw=0.7, zorder=1)
+    h0, h1 = flight.break_off[2], flight.join_in[2]
+    # Labels at the ends the path does not pass (it climbs from lower left to upper right).
+    for h, text, x, ha in ((h0, "break-off altitude", 1.0, "right"),
+                           (h1, f"level-{level} altitude", 0.0, "left")):
+        ax_z.axhline(h, color="0.55", lw=0.8, linestyle=(0, (3, 2)), zorder=1)
+        ax_z.annotate(f"{text} {h:g} m", (x, h), xycoords=("axes fraction", "data"),
+                      xytext=(3 if ha == "left" else -3, 3), textcoords="offset points", ha=ha,
+                      fontsize=7.5, color="0.35")
+    ax_z.set_xlim(0, total)
+    span = abs(h1 - h0) or 1.0
+    ax_z.set_ylim(min(h0, h1) - 0.15 * span, max(h0, h1) + 0.25 * span)
+    ax_z.set_xlabel("horizontal distance flown (m)")
+    ax_z.set_ylabel("altitude (m)")
+    slack = max(flight.length - flight.min_length, 0.0)  # float32 round-off can make it -0
+    ax_z.set_title(f"{paths.word[0]} path, {paths.case[0]}-altitude case, "
+                   f"climb {np.degrees(paths.climb_angle[0]):.1f}°")
+    facts = (f"turn radius {paths.radius[0]:.1f} m\n"
+             f"shortest 3-D length D = {flight.min_length:.1f} m\n"
+             f"flown v T = {flight.length:.1f} m (slack {slack:.1f} m)\n"
+             f"arrival T = {flight.arrival:.2f} s")
+    ax_z.text(0.03, 0.80, facts, transform=ax_z.transAxes, ha="left", va="top", fontsize=8,
+              bbox=dict(boxstyle="round,pad=0.35", fc="white", ec="0.8"))
+    for ax in (ax_p, ax_z):
+        ax.grid(True, color="0.92", lw=0.5)
+        ax.set_axisbelow(True)
+    handles, labels = ax_p.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=3, frameon=False, fontsize=8)
+    return fig
+
+
+@_styled
+def deployment_paths(packing: Packing, motion: Motion, deployment: Flights, base: Base,
+                     paths: FlightPaths | None = None, fig: FigureBase | None = None) -> FigureBase:
+    """The initial deployment in plan view: the ground tracks from the base to every level-1
+    circle (at most :data:`MAX_PATHS`, evenly spaced by UAV id, when ``paths`` is not given),
+    coloured by arrival time, the last to arrive outlined."""
+    flights = deployment.flights
+    if paths is None:
+        paths = flight_paths(motion, [flights[i] for i in subset(len(flights))])
+    fig = _figure(8.0, 7.2, fig)
+    ax = fig.subplots()
+    handles = _draw_area(ax, packing.area)
+    r1 = motion.radius[0]
+    _add_circles(ax, packing.centers(1), r1, edgecolor=level_colour(1), lw=0.5, alpha=0.45,
+                 zorder=2)
+    handles.append(Line2D([], [], color=level_colour(1), lw=0.8, alpha=0.6, marker="o", ms=6,
+                          mfc="none", label=f"level-1 circles ({packing.n_leaves}), r = {r1:g} m"))
+    arrival = np.array([f.arrival for f in paths.flights])
+    tracks = LineCollection(list(paths.poses[..., :2]), array=arrival, cmap="viridis",
+                            clim=(0, deployment.recovery_time), lw=0.8, zorder=4)
+    ax.add_collection(tracks, autolim=False)
+    bar = fig.colorbar(tracks, ax=ax, shrink=0.7, pad=0.02)
+    bar.set_label("arrival on its circle (s)")
+    last = longest_flight(deployment)
+    last_path = flight_paths(motion, [last])
+    ax.plot(*last_path.poses[0, :, :2].T, color="black", lw=2.6, zorder=5)
+    ax.plot(*last_path.poses[0, :, :2].T, color=mpl.colormaps["viridis"](1.0), lw=1.2, zorder=5)
+    handles.append(Line2D([], [], color="black", lw=2.2,
+                          label=f"last to arrive: UAV {last.uav}, {last.arrival:.1f} s"))
+    ax.plot(base.x, base.y, "*", ms=16, color="black", mec="white", mew=0.8, zorder=9)
+    _arrow(ax, (base.x, base.y, 0.0, base.heading), 2.0 * r1, "black")
+    handles.append(Line2D([], [], color="black", marker="*", ms=12, lw=0,
+                          label="base (ground level)"))
+    handles.append(Line2D([], [], color=mpl.colormaps["viridis"](0.5), lw=1.0,
+                          label="ground track (colour: arrival)"))
+    _frame_map(ax, packing, [(paths.poses[..., :2].reshape(-1, 2), 0.0),
+                             (np.array([[base.x, base.y]]), 2.2 * r1)])
+    n = len(flights)
+    drawn = (f"{len(paths.flights)} of {n} paths drawn (evenly spaced by UAV id)"
+             if len(paths.flights) < n else f"all {n} paths")
+    ax.set_title(f"Deployment from the base: full after {deployment.recovery_time:.1f} s\n{drawn}")
+    fig.legend(handles=handles, loc="outside lower center", ncols=3, frameon=False, fontsize=8)
     return fig

@@ -2,7 +2,9 @@
 
 The report is rebuilt from the saved files alone (``config.yaml``, ``summary.json``,
 ``accumulators.npz``); the packing is planned again from the config (cheap, host only) and
-no Monte-Carlo trial is run. One example scenario goes through the recovery rules.
+no Monte-Carlo trial is run. One example scenario goes through the recovery rules. With
+transitions (SPEC 6, issue 5) its movers' flights are timed at the failure phase its trial
+drew, and the deployment from the base is planned (up to :data:`DEPLOYMENT_MAX_UAVS` UAVs).
 
 Both files are byte-for-byte functions of those inputs, so two runs with the same seed give
 identical reports: matplotlib is told to write no dates or tool names, the SVG hash salt is
@@ -34,13 +36,14 @@ from matplotlib.table import Table as MplTable
 from matplotlib.transforms import Bbox
 
 from . import __version__, figures, reference
-from .config import Config, parse_config
-from .figures import PARAM_LABELS, level_colour, setting_label
-from .montecarlo import KINDS, Point, Simulator, sample_failures
+from .config import Base, Config, parse_config
+from .figures import PARAM_LABELS, FlightPaths, level_colour, setting_label
+from .montecarlo import KINDS, TIME_BIN_MS, Point, Simulator, sample_failures
 from .packing import build_packing
 from .run import load_accumulators
 from .scenario import Move, Planner, Scenario
 from .stats import proportion_ci
+from .transitions import OVERSAMPLE, Flights, Motion, default_base, scenario_flights, trial_phase
 
 #: Provenance fields that differ between two runs with the same seed (when and how fast it ran,
 #: whether it was resumed from a checkpoint, none of which changes a result); they are left
@@ -57,6 +60,11 @@ PAPER_INITIAL_NODES = 109
 
 #: Trials of a setting searched for the example scenario (see :func:`example_scenario`).
 EXAMPLE_TRIALS = 32
+#: Above this fleet size the report leaves the deployment paths out: the arrival search from
+#: the base for every UAV takes minutes for the 50,000 UAVs of configs/large.yaml.
+DEPLOYMENT_MAX_UAVS = 5000
+#: Flights of the example listed in its table.
+FLIGHT_ROWS = 40
 PNG_DPI = 120
 #: matplotlib settings while the report is written: the figures' type sizes, TrueType fonts
 #: in the PDF, and the salt that makes SVG ids reproducible, should a figure be saved as SVG.
@@ -118,6 +126,19 @@ class Example:
     params: dict
     trial: int
     why: str
+
+
+@dataclass(frozen=True)
+class Transits:
+    """SPEC 6 as the report shows it: the example's flights and the initial deployment."""
+
+    motion: Motion
+    trial: int  # the example's Monte-Carlo trial
+    example: Flights  # the example scenario's movers, at that trial's failure phase
+    example_paths: FlightPaths  # the ones drawn (at most figures.MAX_PATHS)
+    base: Base
+    deployment: Flights | None  # None above DEPLOYMENT_MAX_UAVS
+    deployment_paths: FlightPaths | None
 
 
 def load_saved_run(run_dir: Path) -> SavedRun:
@@ -186,6 +207,56 @@ def _as_scenario(outcome) -> Scenario:
     )
 
 
+# --- transitions (SPEC 6) --------------------------------------------------------------------
+
+#: How arrival is chosen and slack absorbed, in the words of :mod:`mcres.transitions`.
+ARRIVAL_RULE = (
+    "A mover flies once, along one Dubins airplane path from its level-1 circle at t = 0 to a "
+    "pose tangent to its destination circle, and joins at the phase its destination level "
+    "has when it gets there: its arrival T is the earliest time at which the shortest path "
+    "D to the join pose at that phase fits in the time, D <= v T (join phases searched on a "
+    "grid of {samples} per turn, the crossing refined by linear interpolation, so an arrival "
+    "is at most one grid step late). A level's phase reference ψ_l is the grid value that "
+    "makes its movers' latest arrival smallest. Any slack v T - D (the interpolation's "
+    "residual, or where D jumps) is flown off by stretching the climb over the same ground "
+    "track: a shallower climb in the low-altitude case, a longer extra arc in the medium "
+    "case, a wider helix in the high case; the distance flown is v T. Recovery time is the "
+    "latest arrival of a trial's movers (0 s without moves)."
+)
+
+
+def transits(run: SavedRun, example: Example) -> Transits | None:
+    """The example's flights (at the failure phase its Monte-Carlo trial drew) and the
+    deployment from the base; None when the run has no transitions (disabled, or one level)."""
+    planner = run.planner
+    if not (planner.timed and "recovery_time" in run.headline):
+        return None
+    motion = planner.motion
+    phase = trial_phase(motion, run.config.run.seed, example.trial)
+    s = example.scenario
+    flights = scenario_flights(motion, planner.packing, s.level, s.cell, phase)
+    drawn = [flights.flights[i] for i in figures.subset(len(flights.flights))]
+    base = default_base(run.config)
+    deployment = paths = None
+    if planner.packing.n_leaves <= DEPLOYMENT_MAX_UAVS:
+        deployment = planner.deployment()
+        paths = figures.flight_paths(
+            motion, [deployment.flights[i] for i in figures.subset(len(deployment.flights))])
+    return Transits(motion, example.trial, flights, figures.flight_paths(motion, drawn), base,
+                    deployment, paths)
+
+
+def _degrees(radians: float) -> str:
+    return f"{radians:.4f} rad ({math.degrees(radians) % 360:.1f}°)"
+
+
+def _drawn_note(drawn: int, total: int, what: str) -> str:
+    if drawn >= total:
+        return ""
+    return (f" For legibility {drawn} of the {total} {what} are drawn, evenly spaced by UAV "
+            f"id (a deterministic subset).")
+
+
 # --- number formatting -----------------------------------------------------------------------
 
 
@@ -242,8 +313,19 @@ def parameter_table(run: SavedRun) -> Table:
         ["sweep", f"{sweep.param} over {len(sweep.values)} values: "
                   f"{_value_list(sweep.values)}" if sweep else "none (headline setting only)"],
         ["trials per setting, seed", f"{config.run.trials:,}, seed {config.run.seed}"],
+        ["transitions (SPEC 6)", _transitions_setting(run)],
     ]
     return Table("table-parameters", "Area, vehicle and packing", ["quantity", "value"], rows)
+
+
+def _transitions_setting(run: SavedRun) -> str:
+    t = run.config.transitions
+    if not t.enabled:
+        return "off (transitions.enabled = false)"
+    if run.planner.packing.levels < 2:
+        return "off: one level, no UAV moves"
+    phase = "random per trial" if t.failure_phase is None else f"{t.failure_phase:.4f} rad"
+    return f"on: φ0 {phase}, {t.phase_grid} phases per turn"
 
 
 def _value_list(values: list[float], limit: int = 12) -> str:
@@ -335,12 +417,25 @@ def headline_table(run: SavedRun) -> Table:
         ["coverage fraction (mean)", _f(h["coverage_mean"]),
          _mean_interval(h["coverage_mean"] * n, acc.coverage_sq, n)],
     ]
+    note = ("Intervals: Wilson for proportions, normal (mean ± 1.96 standard errors) for means; "
+            "the QoC-loss row gives the spread over trials instead. QoC = Σ w q / Σ w with "
+            "leaf weight w = area(leaf ∩ A); QoC loss = 1 - QoC.")
+    if "recovery_time" in h:
+        t = h["recovery_time"]
+        rows += [
+            ["recovery time, latest arrival (mean, s)", _f(t["mean"], 3),
+             _mean_interval(acc.time_ms / 1000, acc.time_sq / 1e6, n, 3)],
+            ["recovery time (median, s; interval: 5-95 % of trials)", _f(t["p50"], 2),
+             _interval(t["p05"], t["p95"], 2)],
+            ["distance flown per trial, all movers (mean, m)", _f(h["distance_mean"], 1), ""],
+        ]
+        note += (f" Recovery time: the latest arrival of a trial's movers on their destination "
+                 f"circles (SPEC 6), 0 s without moves; its median and 5-95 % spread are read "
+                 f"from {TIME_BIN_MS} ms bins (lower edges). Distance: the sum of v T over the "
+                 f"movers.")
     return Table(
         "table-headline", f"Headline estimates ({setting_label(h['params'])}, {n:,} trials)",
-        ["quantity", "estimate", "95 % interval"], rows,
-        note="Intervals: Wilson for proportions, normal (mean ± 1.96 standard errors) for means; "
-             "the QoC-loss row gives the spread over trials instead. QoC = Σ w q / Σ w with "
-             "leaf weight w = area(leaf ∩ A); QoC loss = 1 - QoC.",
+        ["quantity", "estimate", "95 % interval"], rows, note=note,
     )
 
 
@@ -372,6 +467,7 @@ def sweep_table(run: SavedRun) -> Table:
     points = run.sweep or [run.headline]
     points = sorted(points, key=lambda p: float(p["params"][name]))
     L = config.packing.levels
+    timed = all("recovery_time" in p for p in points)
     rows = []
     for p in points:
         q = p["qoc"]
@@ -384,6 +480,8 @@ def sweep_table(run: SavedRun) -> Table:
             f"{_f(1 - q['p50'])} [{_f(1 - q['p95'])}, {_f(1 - q['p05'])}]",
             _f(p["coverage_mean"]),
             " / ".join(_f(p["moves_mean"][k], 2) for k in KINDS),
+            *([f"{_f(p['recovery_time']['mean'], 2)} / {_f(p['recovery_time']['p95'], 2)}"]
+              if timed else []),
         ])
     title = (f"Sweep over {config.sweep.param} ({points[0]['trials']:,} trials per value)"
              if config.sweep else "Sweep: none (the headline setting only)")
@@ -391,9 +489,75 @@ def sweep_table(run: SavedRun) -> Table:
         "table-sweep", title,
         [PARAM_LABELS.get(name, name), "success rate", "95 % interval", "failed (mean)",
          "UAVs per level 1/…/" + str(L) + " (mean)", "QoC loss median [5 %, 95 %]",
-         "coverage (mean)", "moves " + " / ".join(KINDS) + " (mean)"],
+         "coverage (mean)", "moves " + " / ".join(KINDS) + " (mean)",
+         *(["recovery time mean / 95 % (s)"] if timed else [])],
         rows,
     )
+
+
+def transitions_table(run: SavedRun, transits: Transits) -> Table:
+    """SPEC 6 in numbers: the example's transits and the deployment from the base."""
+    m, flights = transits.motion, transits.example
+    config = run.config
+    by_level = {}
+    for f in flights.flights:
+        by_level[f.level] = by_level.get(f.level, 0) + 1
+    slack = sum(max(f.length - f.min_length, 0.0) for f in flights.flights)
+    rows = [
+        ["speed v, minimum turn radius R, maximum climb γ",
+         f"{m.speed:g} m/s, {m.turn_radius:.1f} m, {math.degrees(m.climb):g}°"],
+        ["example: trial, level 1's phase φ0 at the failures",
+         f"trial {transits.trial}, φ0 = {_degrees(flights.failure_phase)}"
+         + (" (drawn by the Monte Carlo)" if config.transitions.failure_phase is None else "")],
+        ["example: movers by destination level",
+         ", ".join(f"level {lv}: {c}" for lv, c in sorted(by_level.items())) or "none"],
+        ["example: phase reference ψ_l chosen",
+         ", ".join(f"level {lv}: {_degrees(psi)}" for lv, psi in sorted(flights.phases.items()))
+         or "-"],
+        ["example: recovery time (latest arrival)", f"{flights.recovery_time:.2f} s"],
+        ["example: distance flown (sum of v T)", f"{flights.distance:,.1f} m"],
+        ["example: slack flown off (sum of v T - D)", f"{slack:,.1f} m"],
+    ]
+    b = transits.base
+    rows.append(["deployment: base pose (ground level)",
+                 f"({b.x:g}, {b.y:g}) m, heading {_degrees(b.heading)}"
+                 + ("" if config.base is not None else ", the area's south-west corner")])
+    d = transits.deployment
+    if d is not None:
+        last = figures.longest_flight(d)
+        rows += [
+            ["deployment: time to full deployment",
+             f"{d.recovery_time:.2f} s (UAV {last.uav} last)"],
+            ["deployment: distance flown (sum of v T)", f"{d.distance:,.1f} m"],
+            ["deployment: level 1's phase reference ψ_1", _degrees(d.phases[1])],
+        ]
+    else:
+        rows.append(["deployment: time to full deployment",
+                     f"not computed: {run.planner.packing.n_leaves:,} UAVs, above the report's "
+                     f"limit of {DEPLOYMENT_MAX_UAVS:,}"])
+    note = ARRIVAL_RULE.format(samples=m.phase_grid * OVERSAMPLE)
+    if d is None:
+        note += (f" The deployment paths are left out of this report: planning them for "
+                 f"{run.planner.packing.n_leaves:,} UAVs takes minutes (the report does it up to "
+                 f"{DEPLOYMENT_MAX_UAVS:,}).")
+    return Table("table-transitions", "Transitions (SPEC 6)", ["quantity", "value"], rows,
+                 note=note)
+
+
+def flights_table(transits: Transits, limit: int = FLIGHT_ROWS) -> Table:
+    """The example's flights, by UAV."""
+    flights = transits.example.flights
+    rows = [[str(f.uav), str(f.level), f.word, f.case, f"{f.min_length:.1f}", f"{f.length:.1f}",
+             f"{f.arrival:.2f}"] for f in flights[:limit]]
+    note = ("D: the shortest Dubins airplane length from break-off to join-in; v T: the "
+            "distance flown, the slack v T - D flown off as the transitions table says.")
+    if len(flights) > limit:
+        note += f" The first {limit} of {len(flights)} flights are listed."
+    if not rows:
+        rows = [["-", "-", "-", "-", "-", "-", "no moves"]]
+    return Table("table-flights", "Flights of the example scenario",
+                 ["UAV", "to level", "Dubins word", "altitude case", "D (m)", "v T (m)",
+                  "arrival T (s)"], rows, note=note)
 
 
 def provenance_table(run: SavedRun) -> Table:
@@ -418,7 +582,8 @@ def _plain(value) -> str:
 # --- figures ---------------------------------------------------------------------------------
 
 
-def figure_specs(run: SavedRun, example: Example) -> list[FigureSpec]:
+def figure_specs(run: SavedRun, example: Example,
+                 transits: Transits | None = None) -> list[FigureSpec]:
     packing, vehicle = run.planner.packing, run.config.vehicle
     headline = run.headline
     label = setting_label(headline["params"])
@@ -426,7 +591,8 @@ def figure_specs(run: SavedRun, example: Example) -> list[FigureSpec]:
     sweep_points = run.sweep or [headline]
     param = run.config.sweep.param if run.config.sweep else f"failures.{name}"
     n = packing.n_leaves
-    return [
+    timed_curves = run.config.sweep is not None and all("recovery_time" in p for p in sweep_points)
+    specs = [
         FigureSpec(
             "fig-deployment", "Deployment map",
             f"The area (black outline) packed with squares of every level, each level in its "
@@ -445,7 +611,9 @@ def figure_specs(run: SavedRun, example: Example) -> list[FigureSpec]:
             f"Against {PARAM_LABELS.get(name, name)}: the share of trials in which the rules "
             f"restore full coverage, with its 95 % Wilson interval band; the mean number of "
             f"UAVs at each level (stacked, failed UAVs on top); the QoC loss, median with the "
-            f"band holding 5-95 % of trials." + (
+            f"band holding 5-95 % of trials" + (
+                "; the recovery time (latest arrival, SPEC 6), its mean and the time 95 % of "
+                "trials stay within." if timed_curves else ".") + (
                 "" if run.config.sweep else " This run has no sweep, so the one setting is "
                 "drawn as points with interval bars."),
             lambda fig: figures.resilience_curves(sweep_points, param, n, headline=headline,
@@ -476,6 +644,76 @@ def figure_specs(run: SavedRun, example: Example) -> list[FigureSpec]:
             f"envelope is the interval the final rate would have at each number of trials.",
             lambda fig: figures.convergence(run.points[0], fig=fig)),
     ]
+    if transits is not None:
+        _add_transit_specs(specs, run, transits)
+    return specs
+
+
+def _add_transit_specs(specs: list[FigureSpec], run: SavedRun, transits: Transits) -> None:
+    """The SPEC 6 figures, each after the figure it belongs with."""
+    packing, m = run.planner.packing, transits.motion
+    label = setting_label(run.headline["params"])
+    flights, paths = transits.example, transits.example_paths
+    later = []
+    if transits.deployment is not None:
+        d, b = transits.deployment, transits.base
+        last = figures.longest_flight(d)
+        later.append(("fig-deployment", FigureSpec(
+            "fig-deployment-paths", "Deployment from the base",
+            f"The initial deployment (SPEC 6): every UAV takes off from the base at ({b.x:g}, "
+            f"{b.y:g}) m, heading {math.degrees(b.heading) % 360:.0f}°, at ground level, and "
+            f"flies one Dubins airplane path to its leaf's level-1 circle at h_1 = "
+            f"{m.altitude[0]:g} m, joining level 1 in phase. Ground tracks are coloured by "
+            f"arrival time; the last to arrive (UAV {last.uav}) is outlined. The fleet is fully "
+            f"deployed after {d.recovery_time:.2f} s, having flown {d.distance / 1000:,.1f} km "
+            f"in all." + _drawn_note(len(transits.deployment_paths.flights), len(d.flights),
+                                     "paths"),
+            lambda fig: figures.deployment_paths(packing, m, d, b, paths=transits.deployment_paths,
+                                                 fig=fig))))
+    if flights.flights:
+        detail = figures.longest_flight(flights)
+        psi = flights.phases[detail.level]
+        drawn = figures.flight_paths(m, [detail])
+        turns = int(drawn.helix_turns[0])
+        pieces = ([f"{turns} helix turn{'s' if turns != 1 else ''} (H)"] if turns else []) + (
+            ["an extra arc (E)"] if drawn.pieces[0, [1, 5]].sum() > 0 else [])
+        later.append(("fig-scenario", FigureSpec(
+            "fig-transitions", "Transitions between levels",
+            f"The example scenario's transitions (the paper's Fig. 5), with level 1 at phase "
+            f"φ0 = {math.degrees(flights.failure_phase) % 360:.1f}° at the failures (the phase "
+            f"the Monte Carlo drew for trial {transits.trial}): each mover's shortest Dubins "
+            f"airplane path from its break-off pose on its level-1 circle (at h_1) to its "
+            f"join-in pose on its destination circle (dashed, at that level's altitude), "
+            f"coloured by destination level. The last arrives after "
+            f"{flights.recovery_time:.2f} s, the recovery time of this scenario; together the "
+            f"movers fly {flights.distance:,.0f} m."
+            + _drawn_note(len(paths.flights), len(flights.flights), "movers"),
+            lambda fig: figures.transition_paths(packing, m, flights, paths=paths, fig=fig))))
+        later.append(("fig-transitions", FigureSpec(
+            "fig-transition-detail", "One transition, piece by piece",
+            f"The example's last mover to arrive, UAV {detail.uav}, to level {detail.level} "
+            f"(the paper's Fig. 2). Left, in plan view: break-off (square) and join-in (star) "
+            f"with their headings; the pieces in flight order, their boundaries ticked: "
+            + "".join(f"{p}, " for p in pieces) + f"the segments of the 2-D Dubins word "
+            f"{detail.word} (1-3; L a left turn, S straight, R a right turn); the destination "
+            f"circle (dashed) and the slot the UAV joins, at the level's phase reference "
+            f"ψ = {math.degrees(psi) % 360:.1f}° at t = 0 (open circle) and moving with the "
+            f"level (shaded) until the UAV meets it at T = {detail.arrival:.2f} s. Right: the "
+            f"altitude against horizontal distance, flown at one flight-path angle "
+            f"({detail.case}-altitude case). The drawn path is the shortest, of length D; the "
+            f"slack v T - D ({max(detail.length - detail.min_length, 0.0):.1f} m here) is "
+            f"flown off as the transitions table explains.",
+            lambda fig: figures.transition_detail(m, flights, uav=detail.uav, fig=fig))))
+    later.append(("fig-qoc", FigureSpec(
+        "fig-recovery-time", "Recovery time",
+        f"At the headline setting ({label}): the recovery time of each trial, the latest arrival "
+        f"of its movers on their destination circles (SPEC 6), binned by {TIME_BIN_MS} ms and "
+        f"grouped for display, with the median, the time 95 % of trials stay within and the "
+        f"mean marked (the headline table's values); right, its cumulative distribution.",
+        lambda fig: figures.recovery_time_distribution(run.points[0], fig=fig))))
+    for after, spec in later:
+        k = next(i for i, s in enumerate(specs) if s.id == after)
+        specs.insert(k + 1, spec)
 
 
 def _freeze_layout(fig: Figure) -> Figure:
@@ -634,8 +872,8 @@ class _TextPages:
 # --- the report ------------------------------------------------------------------------------
 
 
-def verdict(run: SavedRun) -> str:
-    """One sentence with the headline result."""
+def verdict(run: SavedRun, transits: Transits | None = None) -> str:
+    """The headline result in a sentence, and with transitions one on the time it takes."""
     h = run.headline
     lo, hi = h["success"]["ci"]
     q = h["qoc"]
@@ -647,7 +885,20 @@ def verdict(run: SavedRun) -> str:
             f"rules restored "
             f"full coverage in {100 * h['success']['rate']:.2f} % of {h['trials']:,} trials "
             f"(95 % interval {100 * lo:.2f}–{100 * hi:.2f} %); the median QoC loss was "
-            f"{1 - q['p50']:.4f} (5–95 % of trials: {1 - q['p95']:.4f}–{1 - q['p05']:.4f}).")
+            f"{1 - q['p50']:.4f} (5–95 % of trials: {1 - q['p95']:.4f}–{1 - q['p05']:.4f})."
+            + _time_verdict(run, transits))
+
+
+def _time_verdict(run: SavedRun, transits: Transits | None) -> str:
+    if transits is None:
+        return ""
+    t = run.headline["recovery_time"]
+    text = (f" Recovery (the latest mover's arrival in phase) took {t['p50']:.2f} s at the "
+            f"median and at most {t['p95']:.2f} s in 95 % of trials")
+    if transits.deployment is None:
+        return text + "."
+    return text + (f"; deploying the fleet from the base takes "
+                   f"{transits.deployment.recovery_time:.1f} s.")
 
 
 def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
@@ -673,10 +924,15 @@ def write_report(run_dir: Path) -> list[Path]:
     run_dir = Path(run_dir)
     run = load_saved_run(run_dir)
     example = example_scenario(run.planner)
+    transit = transits(run, example)
     front = [parameter_table(run), level_table(run), packing_table(run)]
     headline = headline_table(run)
-    back = [scenario_table(example), sweep_table(run), provenance_table(run)]
-    specs = figure_specs(run, example)
+    back = [scenario_table(example)]
+    if transit is not None:
+        back += [transitions_table(run, transit), flights_table(transit)]
+    back += [sweep_table(run), provenance_table(run)]
+    specs = figure_specs(run, example, transit)
+    summary = verdict(run, transit)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
     rendered: list[dict] = []
@@ -685,7 +941,7 @@ def write_report(run_dir: Path) -> list[Path]:
         with mpl.rc_context(RC), PdfPages(path, metadata=PDF_METADATA) as pdf:
             pages = _TextPages(pdf)
             pages.heading(title, size=15)
-            pages.paragraph(verdict(run), size=9.5)
+            pages.paragraph(summary, size=9.5)
             for table in front + [headline]:
                 pages.table(table)
             pages.flush()
@@ -700,7 +956,7 @@ def write_report(run_dir: Path) -> list[Path]:
 
     def write_html(path: Path) -> None:
         html = _template().render(
-            title=title, version=__version__, verdict=verdict(run), front=front,
+            title=title, version=__version__, verdict=summary, front=front,
             headline=headline, back=back,
             figures=rendered, levels=[(lv, level_colour(lv)) for lv in
                                       range(1, run.config.packing.levels + 1)],
