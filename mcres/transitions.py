@@ -103,7 +103,7 @@ class Motion:
         flat = reach + self.radius[0] + self.radius[level - 1] + 4 * math.pi * self.turn_radius
         dz = self.altitude[level - 1] - self.altitude[0]
         longest = max(math.hypot(flat, dz), dz / math.sin(self.climb))
-        return 2 + math.ceil(longest / (2 * math.pi * self.radius[level - 1]))
+        return _bucket(2 + math.ceil(longest / (2 * math.pi * self.radius[level - 1])))
 
     @property
     def phases(self) -> np.ndarray:
@@ -168,6 +168,15 @@ def _arrivals(start, centre, radius, altitude, D, turn_radius, climb, speed, *, 
     return col(radius) * (join_phase - psi) / speed, length, join_phase
 
 
+def _bucket(turns: int) -> int:
+    """Turns rounded up to a power of two: programs compiled for one search serve the next."""
+    return 1 << (turns - 1).bit_length()
+
+
+#: The airplane path of each flight, jitted (eager, its many small ops compile one by one).
+_airplane_path = jax.jit(airplane_path)
+
+
 def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
              batch: int = 256):
     """Arrival times ``(B, N)`` (s), path lengths (m) and join phases of ``B`` items, per
@@ -194,7 +203,7 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
         D = _lengths(*args, *fixed, samples=N * OVERSAMPLE)
         need = turns
         if need is None:
-            need = 2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / args[2])) / (2 * math.pi))
+            need = _bucket(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / args[2])) / (2 * math.pi)))
         T, length, phase = _arrivals(*args, D, *fixed, jnp.float32(motion.speed), n_phase=N,
                                      turns=need)
         for acc, x in zip(out, (T, length, phase)):
@@ -537,9 +546,11 @@ def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np
                         np.mod(theta + np.pi / 2, 2 * np.pi)], axis=1)
     local_join = join_in.copy()
     local_join[:, :2] -= origin_offset
-    path = airplane_path(jnp.asarray(local, jnp.float32), jnp.asarray(local_join, jnp.float32),
-                         motion.turn_radius, motion.climb)
-    word, case = np.asarray(path.word), np.asarray(path.case)
+    size = 1 << max(3, (len(uavs) - 1).bit_length())  # few shapes, few compiles
+    pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - len(x), 0)])  # noqa: E731
+    path = _airplane_path(jnp.asarray(pad(local), jnp.float32), jnp.asarray(pad(local_join), jnp.float32),
+                          motion.turn_radius, motion.climb)
+    word, case = np.asarray(path.word)[: len(uavs)], np.asarray(path.case)[: len(uavs)]
     flights = [Flight(int(u), int(levels[b]), float(t[b]), float(motion.speed * t[b]), float(d[b]),
                       tuple(float(v) for v in starts[b]), tuple(float(v) for v in join_in[b]),
                       WORDS[int(word[b])], CASES[int(case[b])]) for b, u in enumerate(uavs)]

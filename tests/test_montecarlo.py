@@ -79,7 +79,9 @@ def integer_totals(result):
 @pytest.fixture(scope="module")
 def short_uh(uh_config):
     sweep = uh_config.sweep.model_copy(update={"values": [60.0, 150.0]})
-    return uh_config.model_copy(update={"sweep": sweep})
+    # A coarse phase grid: cheaper arrival rows, the same code.
+    transitions = uh_config.transitions.model_copy(update={"phase_grid": 72})
+    return uh_config.model_copy(update={"sweep": sweep, "transitions": transitions})
 
 
 def test_same_seed_same_summary(short_uh):

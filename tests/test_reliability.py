@@ -17,6 +17,7 @@ vehicle: {min_loiter_radius: 60, speed: 15}
 failures: {model: k_of_n, k: 9}
 sweep: {param: failures.k, values: [20, 40]}
 run: {chunk_size: 2048}
+transitions: {phase_grid: 72}  # a coarse grid: cheaper arrival rows, the same code
 """
 TRIALS = "150000"
 # Subprocesses share compiled programs through JAX's persistent cache.

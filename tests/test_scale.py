@@ -16,6 +16,7 @@ vehicle: {min_loiter_radius: 60, speed: 15}
 failures: {model: k_of_n, k: 12}
 sweep: {param: failures.k, values: [40]}
 run: {chunk_size: 1024, seed: 5}
+transitions: {phase_grid: 72}  # a coarse grid: cheaper arrival rows, the same code
 """
 TRIALS = "5000"  # not a multiple of the chunk: the last chunk is padded on every path
 

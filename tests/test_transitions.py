@@ -129,21 +129,25 @@ def test_scenario_paths_end_on_the_destination_slot_at_the_arrival(uh_planner):
     flights = scenario.flights
     assert flights.flights and flights.recovery_time == max(f.arrival for f in flights.flights)
     motion, packing = uh_planner.motion, uh_planner.packing
-    for f in flights.flights:
+    # Relative to each break-off point, where float32 is exact enough; one batched path call.
+    origin = np.array([f.break_off[:2] for f in flights.flights])
+    q0 = np.array([f.break_off for f in flights.flights]) - np.c_[origin, np.zeros((len(origin), 2))]
+    q1 = np.array([f.join_in for f in flights.flights]) - np.c_[origin, np.zeros((len(origin), 2))]
+    fly = jax.jit(lambda a, b: sample_airplane_path(
+        a, airplane_path(a, b, motion.turn_radius, motion.climb), 64)[..., -1, :])
+    ends = np.asarray(fly(jnp.asarray(q0, jnp.float32), jnp.asarray(q1, jnp.float32)))
+    for f, end, o in zip(flights.flights, ends, origin):
         level, cell = scenario.level[f.uav], scenario.cell[f.uav]
         centre = packing.origin + (np.asarray(cell) + 0.5) * packing.side(level)
         r = motion.radius[level - 1]
         phase = flights.phases[level] + motion.speed * f.arrival / r
         slot = [centre[0] + r * math.cos(phase), centre[1] + r * math.sin(phase)]
-        origin = np.asarray(f.break_off[:2])
-        q0 = np.asarray(f.break_off) - np.r_[origin, 0, 0]
-        q1 = np.asarray(f.join_in) - np.r_[origin, 0, 0]
-        path = airplane_path(jnp.asarray(q0, jnp.float32), jnp.asarray(q1, jnp.float32),
-                             motion.turn_radius, motion.climb)
-        end = np.asarray(sample_airplane_path(jnp.asarray(q0, jnp.float32), path, 64))[-1]
-        assert np.hypot(*(end[:2] + origin - slot)) < 1e-3 * r
+        assert np.hypot(*(end[:2] + o - slot)) < 1e-3 * r
         assert end[2] == pytest.approx(motion.altitude[level - 1], abs=1e-2)
         assert math.cos(end[3] - (phase + math.pi / 2)) > 1 - 1e-6  # tangent, counter-clockwise
+        # the join-in pose sits at the phase the level's law gives at T
+        joined = math.atan2(f.join_in[1] - centre[1], f.join_in[0] - centre[0])
+        assert abs(math.remainder(joined - phase, 2 * math.pi)) < 1e-6
         assert f.min_length <= f.length * (1 + 1e-5) + 1e-3
 
 
