@@ -261,11 +261,11 @@ class Simulator:
         options = dict(phase_grid=motion.phase_grid, random_phase=motion.failure_phase is None,
                        speed=motion.speed)
         args = (timing["distinct"], timing["multiplicity"], timing["count"], timing["row"])
-        times = chunk_times(*self.classes.device(), *args, **options)
+        times = chunk_times(*self.classes.device(self.sharding), *args, **options)
         if bool(times.missing.any()):
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
-            times = chunk_times(*self.classes.device(), *args, **options)
+            times = chunk_times(*self.classes.device(self.sharding), *args, **options)
         return times
 
     def run_point(self, index: int, trials: int, seed: int, progress=None,

@@ -417,10 +417,17 @@ class ClassTables:
         self.build_seconds += time.perf_counter() - t0
         return len(todo)
 
-    def device(self):
-        """``(pool, index, lookup)`` as device arrays."""
+    def device(self, sharding=None):
+        """``(pool, index, lookup)`` as device arrays; with a trial ``sharding``, a copy on
+        each of its devices (else every call would ship them there again)."""
         if self._device is None:
-            self._device = (jnp.asarray(self.pool), jnp.asarray(self.index), jnp.asarray(self.lookup))
+            where = None
+            if sharding is not None:
+                from jax.sharding import NamedSharding, PartitionSpec
+
+                where = NamedSharding(sharding.mesh, PartitionSpec())
+            self._device = tuple(jax.device_put(x, where)
+                                 for x in (self.pool, self.index, self.lookup))
         return self._device
 
 
