@@ -74,11 +74,13 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
                    "transit_classes": simulator.classes.count,
                    "transit_tables_s": round(simulator.classes.build_seconds, 3)}
 
-    masks = sample_failures(simulator, range(reference_sample), seed)
-    t0 = time.perf_counter()
-    for mask in masks:
-        reference.recover(planner.packing, mask.nonzero()[0].tolist())
-    ref = len(masks) / (time.perf_counter() - t0)
+    ref = None
+    if reference_sample:
+        masks = sample_failures(simulator, range(reference_sample), seed)
+        t0 = time.perf_counter()
+        for mask in masks:
+            reference.recover(planner.packing, mask.nonzero()[0].tolist())
+        ref = len(masks) / (time.perf_counter() - t0)
 
     rows = []
     for count in scaling:
@@ -90,8 +92,8 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
                      "peak_rss_mb": round(_peak_mb(), 1)})
     line = {
         "engine_trials_per_s": round(engine, 1),
-        "reference_trials_per_s": float(f"{ref:.4g}"),
-        "speedup": round(engine / ref, 1),
+        "reference_trials_per_s": float(f"{ref:.4g}") if ref else None,
+        "speedup": round(engine / ref, 1) if ref else None,
         "compile_s": round(compile_s, 3),
         **transit,
         "leaves": planner.packing.n_leaves,

@@ -301,7 +301,7 @@ def cmd_bench(args) -> int:
     line = result["line"]
     print(f"engine: {line['engine_trials_per_s']:,.0f} trials/s (median of {args.repeats} x "
           f"{args.trials:,} trials, chunk {line['chunk_size']}); reference: "
-          f"{line['reference_trials_per_s']:,.1f} trials/s; compile {line['compile_s']:.2f} s")
+          f"{line['reference_trials_per_s'] or 0:,.1f} trials/s; compile {line['compile_s']:.2f} s")
     if result["scaling"]:
         import pandas as pd
 
@@ -379,7 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=_positive, default=200_000)
     p.add_argument("--repeats", type=_positive, default=3)
     p.add_argument("--chunk-size", type=_positive)
-    p.add_argument("--reference-sample", type=_positive, default=200)
+    p.add_argument("--reference-sample", type=_whole(0), default=200,
+                   help="scenarios timed through the plain reference (0: skip it; big areas)")
     p.add_argument("--scaling", metavar="N,N,...", help="also time these trial counts (a table)")
     p.add_argument("--dubins-pairs", type=int, default=1_000_000,
                    help="also time Dubins lengths of this many pose pairs (0: skip)")
