@@ -263,8 +263,7 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
         except ConfigError as err:
             problems.append((k, "metric", err.problem))
         else:
-            if e.metric.startswith("recovery_time") and not (
-                    config.transitions.enabled and config.packing.levels >= 2):
+            if e.metric.startswith("recovery_time") and not config.timed:
                 problems.append((k, "metric", f"{e.metric} needs transit times "
                                  "(transitions.enabled: true and packing.levels >= 2)"))
         try:

@@ -237,6 +237,11 @@ class Config(_Model):
             ])
         return self
 
+    @property
+    def timed(self) -> bool:
+        """Whether trials carry transit times (SPEC 6): transitions on, and a level to climb to."""
+        return self.transitions.enabled and self.packing.levels >= 2
+
     def failure_points(self) -> list[BaseModel]:
         """The headline failure setting followed by one setting per sweep value."""
         points = [self.failures]

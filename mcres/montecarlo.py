@@ -21,7 +21,7 @@ from .config import ConfigError, KOfN
 from .failures import FailureTables, build_failure_tables, sampler
 from .recovery import Tables, recover
 from .scenario import Planner
-from .transitions import (PHASE_SALT, ClassTables, Motion, build_mover_tables, chunk_times,
+from .transitions import (PHASE_SALT, ClassTables, build_mover_tables, chunk_times,
                           distinct_first, mover_codes)
 
 #: QoC and coverage histograms have this many bins on [0, 1) plus one for exactly 1, so
@@ -234,10 +234,9 @@ class Simulator:
         self.ftables = build_failure_tables(planner.packing)
         self.compile_s = None
         self.classes = self.movers = None
-        if config.transitions.enabled and planner.packing.levels >= 2:
-            self.motion = Motion.of(config, planner.packing.leaf_side)
+        if planner.timed:
             self.movers = build_mover_tables(planner.packing, planner.tables)
-            self.classes = ClassTables(self.motion, planner.packing.levels)
+            self.classes = ClassTables(planner.motion, planner.packing.levels)
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""

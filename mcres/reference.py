@@ -287,8 +287,9 @@ def _as_list(values) -> list:
 
 # --- Transitions (SPEC 6) -------------------------------------------------------------------
 #
-# The one borrowed piece is the Dubins airplane length, from mcres.dubins (held to
-# independent constructions by its own tests). Everything else is written out directly in
+# The borrowed pieces are the Dubins airplane length, from mcres.dubins (held to
+# independent constructions by its own tests), and the arrival rule's two constants from
+# mcres.transitions (OVERSAMPLE, FIT_TOLERANCE). Everything else is written out directly in
 # world coordinates, mover by mover and phase by phase: no tables, no symmetry, no classes.
 
 
@@ -322,6 +323,7 @@ def earliest_arrivals(start, centre_xy, radius, altitude, speed, turn_radius, cl
     import numpy as np
 
     from .dubins import airplane_path_length
+    from .transitions import FIT_TOLERANCE
 
     def length(theta):
         theta = np.asarray(theta, dtype=np.float64)
@@ -348,7 +350,7 @@ def earliest_arrivals(start, centre_xy, radius, altitude, speed, turn_radius, cl
     d_mid = length([mid for _, _, mid in found])
     out = []
     for (psi, j, mid), dm in zip(found, d_mid):
-        if dm <= radius * (mid - psi) + FIT_TOLERANCE_REFERENCE * dm + 1e-3:
+        if dm <= radius * (mid - psi) + FIT_TOLERANCE * dm + 1e-3:
             out.append((radius * (mid - psi) / speed, mid, float(dm)))
         else:
             out.append((radius * (theta[j] - psi) / speed, theta[j], float(d[j])))
@@ -358,6 +360,8 @@ def earliest_arrivals(start, centre_xy, radius, altitude, speed, turn_radius, cl
 def transits(packing, motion, outcome: Outcome, phi0: float) -> Transits:
     """Arrivals of every mover of ``outcome`` (the rules' result) for failure phase ``phi0``."""
     import math
+
+    from .transitions import OVERSAMPLE
 
     a = packing.leaf_side
     by_level: dict[int, list[int]] = {}
@@ -376,7 +380,7 @@ def transits(packing, motion, outcome: Outcome, phi0: float) -> Transits:
             options[u] = earliest_arrivals(
                 start, ((cx - lx) * a / 2, (cy - ly) * a / 2), motion.radius[level - 1],
                 motion.altitude[level - 1], motion.speed, motion.turn_radius, motion.climb,
-                motion.phase_grid, OVERSAMPLE_REFERENCE)
+                motion.phase_grid, OVERSAMPLE)
         worst = [max(options[u][m][0] for u in uavs) for m in range(motion.phase_grid)]
         best = min(range(motion.phase_grid), key=lambda m: (worst[m], m))
         phases[level] = best
@@ -392,8 +396,3 @@ def packing_leaf(packing, u: int) -> Cell:
     """The leaf (i, j) of UAV ``u``."""
     return tuple(int(v) for v in packing.cells[0][u])
 
-
-#: The oversampling of join phases that SPEC 6's arrival rule uses (mcres.transitions.OVERSAMPLE).
-OVERSAMPLE_REFERENCE = 2
-#: Its fit tolerance (mcres.transitions.FIT_TOLERANCE): float32 round-off must not decide.
-FIT_TOLERANCE_REFERENCE = 1e-5

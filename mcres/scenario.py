@@ -81,7 +81,7 @@ class Planner:
 
     @property
     def timed(self) -> bool:
-        return self.config.transitions.enabled and self.packing.levels >= 2
+        return self.config.timed
 
     def scenario(self, failed, phase: float | None = None, flights: bool = True) -> Scenario:
         """Apply the recovery rules to the UAVs ``failed`` (ids) with the JAX engine; with

@@ -17,22 +17,19 @@ def proportion_ci(count: int, trials: int, confidence: float = 0.95,
     return (float(ci.low), float(ci.high))
 
 
-def hist_quantile(hist: np.ndarray, q: float) -> float:
-    """The q-quantile of values binned by :data:`HIST_BINS`: the lower edge of its bin."""
+def hist_quantile(hist: np.ndarray, q: float, bins_per_unit: int = HIST_BINS) -> float:
+    """The q-quantile of binned values, the lower edge of its bin; bin ``b`` starts at
+    ``b / bins_per_unit`` (default: QoC and coverage, binned by :data:`HIST_BINS`)."""
     total = hist.sum()
     if total == 0:
         return float("nan")
     rank = max(1, int(np.ceil(q * total)))
-    return float(np.searchsorted(np.cumsum(hist), rank) / HIST_BINS)
+    return float(np.searchsorted(np.cumsum(hist), rank) / bins_per_unit)
 
 
 def time_quantile(hist: np.ndarray, q: float) -> float:
     """The q-quantile of recovery times binned by :data:`TIME_BIN_MS`, seconds: its bin's lower edge."""
-    total = hist.sum()
-    if total == 0:
-        return float("nan")
-    rank = max(1, int(np.ceil(q * total)))
-    return float(np.searchsorted(np.cumsum(hist), rank) * TIME_BIN_MS / 1000)
+    return hist_quantile(hist, q, 1000 // TIME_BIN_MS)
 
 
 def point_summary(params: dict, acc: Accumulator, total_weight: int) -> dict:

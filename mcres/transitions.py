@@ -49,6 +49,7 @@ class share a row and are dropped first), its argmin over ``psi``, and the mover
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from functools import partial
 from typing import NamedTuple
@@ -386,8 +387,6 @@ class ClassTables:
     def fill(self, codes: np.ndarray, row_base: np.ndarray) -> int:
         """Compute the rows that movers ``codes`` (trials x movers, -1 none) need in trials
         with phase indices ``row_base``; returns how many rows were new."""
-        import time
-
         t0 = time.perf_counter()
         codes = np.asarray(codes).reshape(len(row_base), -1)
         rows = self.row_of(codes, np.asarray(row_base)[:, None])
