@@ -1,8 +1,9 @@
 """``mcres bench``: engine throughput against the reference, a scaling table, Dubins speed.
 
-Timings are medians of repeated runs after a warm-up call that compiles; memory is the
-process's peak resident set size so far (``ru_maxrss``), so a flat column means the trial
-count does not grow memory.
+Timings are medians of repeated runs after a warm-up pass that compiles and builds the
+arrival rows its trials need; with transit times, the repeats alternate with the same trials
+run without them. Memory is the process's peak resident set size so far (``ru_maxrss``), so a
+flat column means the trial count does not grow memory.
 """
 
 from __future__ import annotations
@@ -29,13 +30,14 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
 
 
+def _seconds(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def _median_seconds(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return statistics.median(_seconds(fn) for _ in range(repeats))
 
 
 def dubins_seconds(pairs: int = 1_000_000, repeats: int = 3) -> float:
@@ -61,17 +63,28 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
     t0 = time.perf_counter()
     jax.block_until_ready(simulator.chunk(key, 0, trials))
     compile_s = time.perf_counter() - t0
-    engine = trials / _median_seconds(lambda: simulator.run_point(0, trials, seed), repeats)
+    # Warm-up: one whole pass, so the arrival rows its trials need are built (once per
+    # config, like the compile) before anything is timed.
+    first_pass_s = _seconds(lambda: simulator.run_point(0, trials, seed))
+    runs = {"engine": lambda: simulator.run_point(0, trials, seed)}
     transit = {}
     if simulator.classes is not None:
         # The same trials without transit times: what the transitions cost.
         rules_config = config.model_copy(update={
             "transitions": config.transitions.model_copy(update={"enabled": False})})
         rules = Simulator(Planner(rules_config), chunk_size=chunk_size, devices=devices)
-        jax.block_until_ready(rules.chunk(key, 0, trials))
-        rules_only = trials / _median_seconds(lambda: rules.run_point(0, trials, seed), repeats)
-        transit = {"rules_only_trials_per_s": round(rules_only, 1),
+        rules.run_point(0, trials, seed)
+        runs["rules"] = lambda: rules.run_point(0, trials, seed)
+    # Interleaved repeats: a machine whose speed drifts affects both alike.
+    seconds = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            seconds[name].append(_seconds(run))
+    engine = trials / statistics.median(seconds["engine"])
+    if "rules" in runs:
+        transit = {"rules_only_trials_per_s": round(trials / statistics.median(seconds["rules"]), 1),
                    "transit_classes": simulator.classes.count,
+                   "transit_rows": simulator.classes.rows_built,
                    "transit_tables_s": round(simulator.classes.build_seconds, 3)}
 
     ref = None
@@ -95,6 +108,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "reference_trials_per_s": float(f"{ref:.4g}") if ref else None,
         "speedup": round(engine / ref, 1) if ref else None,
         "compile_s": round(compile_s, 3),
+        "first_pass_s": round(first_pass_s, 3),
         **transit,
         "leaves": planner.packing.n_leaves,
         "trials": trials,

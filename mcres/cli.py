@@ -299,9 +299,13 @@ def cmd_bench(args) -> int:
     result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
                    scaling, args.dubins_pairs, _devices(args.devices))
     line = result["line"]
-    print(f"engine: {line['engine_trials_per_s']:,.0f} trials/s (median of {args.repeats} x "
-          f"{args.trials:,} trials, chunk {line['chunk_size']}); reference: "
-          f"{line['reference_trials_per_s'] or 0:,.1f} trials/s; compile {line['compile_s']:.2f} s")
+    reference = (f"{line['reference_trials_per_s']:,.1f} trials/s" if line["reference_trials_per_s"]
+                 else "skipped")
+    rules = (f" ({line['rules_only_trials_per_s']:,.0f} without transit times)"
+             if "rules_only_trials_per_s" in line else "")
+    print(f"engine: {line['engine_trials_per_s']:,.0f} trials/s{rules} (median of {args.repeats} x "
+          f"{args.trials:,} trials after a warm-up pass, chunk {line['chunk_size']}); reference: "
+          f"{reference}; compile {line['compile_s']:.2f} s, warm-up pass {line['first_pass_s']:.2f} s")
     if result["scaling"]:
         import pandas as pd
 

@@ -159,3 +159,25 @@ def test_non_utf8_and_empty_files_exit_2(tmp_path):
                         (folder, "directory")]:
         result = mcres("plan", path)
         assert result.returncode == 2 and words in result.stderr, result.stderr
+
+
+def test_bench_writes_its_line_and_scaling_table(tmp_path):
+    config = tmp_path / "small.yaml"
+    config.write_text(GOOD + "transitions: {phase_grid: 36}\n")
+    done = mcres("bench", config, "--trials", 256, "--repeats", 1, "--reference-sample", 2,
+                 "--scaling", "128,256", "--dubins-pairs", 1000, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    line = json.loads(done.stdout.strip().splitlines()[-1])
+    saved = json.loads((tmp_path / "reports" / "bench" / "small.json").read_text())
+    assert saved["line"] == line
+    assert line["trials"] == 256 and line["repeats"] == 1
+    assert line["engine_trials_per_s"] > 0 and line["rules_only_trials_per_s"] > 0
+    assert line["reference_trials_per_s"] > 0 and line["first_pass_s"] > 0
+    assert line["transit_rows"] >= line["transit_classes"] >= 1
+    # engine_trials_per_s is rounded to 0.1: the product agrees to within the leaf count
+    assert abs(line["leaf_trials_per_s"] - line["engine_trials_per_s"] * line["leaves"]) <= line["leaves"]
+    assert [row["trials"] for row in saved["scaling"]] == [128, 256]
+    table = (tmp_path / "reports" / "bench" / "small_scaling.csv").read_text().splitlines()
+    assert table[0].startswith("leaves,trials,seconds") and len(table) == 3
+    assert line["dubins_pairs"] == 1000 and line["dubins_s"] > 0
+    assert "reference: " in done.stdout and "warm-up pass" in done.stdout
