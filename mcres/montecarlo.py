@@ -151,10 +151,10 @@ class Point:
     acc: Accumulator
 
 
-@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase"))
+@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "speed"))
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
-              index: jax.Array, trials: jax.Array, movers=None, *, fail: Callable,
-              phase_grid: int = 0, random_phase: bool = False):
+              index: jax.Array, trials: jax.Array, movers=None, arrivals=None, *, fail: Callable,
+              phase_grid: int = 0, random_phase: bool = False, speed: float = 0.0):
     """The trials ``index`` (those ``< trials`` count): per-trial rows and per-leaf totals.
 
     Jitted once per table shapes, failure model and chunk size; every argument but ``fail`` is
@@ -163,7 +163,10 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
 
     With ``movers`` (:class:`mcres.transitions.MoverTables`), also what the transit times
     need: every mover's class code per level, the distinct codes first, their largest count
-    per level and each trial's failure phase (an index on the phase grid).
+    per level and each trial's failure phase (an index on the phase grid). With ``arrivals``
+    too (the fixed-shape view of :meth:`mcres.transitions.ClassTables.device`), also the
+    transit times from those tables (``"times"``; where one is ``missing``, tabulate and call
+    :func:`chunk_times` on the whole tables).
     """
     size = index.shape[0]
     def trial(t):
@@ -192,6 +195,11 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     codes, distinct, multiplicity, count, row = moved
     timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity, "row": row,
               "count": tuple(c.max(initial=0) for c in count)}
+    if arrivals is not None:
+        # In the same program: no second dispatch, no round trip of the codes (UH ~12 % faster).
+        timing["times"] = chunk_times(
+            *arrivals, distinct, multiplicity, timing["count"], row, phase_grid=phase_grid,
+            random_phase=random_phase, speed=speed)
     return rows, uncovered, high, timing
 
 
@@ -212,12 +220,15 @@ class Simulator:
     def __init__(self, planner: Planner, chunk_size: int | None = None, devices: list | None = None):
         self.planner = planner
         config = planner.config
-        self.chunk_size = chunk_size or config.run.chunk_size
-        if chunk_size is None:
-            # A short run need not pad to a full chunk; powers of two bound the recompiles.
-            self.chunk_size = min(self.chunk_size, 1 << max(8, (config.run.trials - 1).bit_length()))
         # A big area must not take a chunk that outgrows the memory it may use.
-        self.chunk_size = min(self.chunk_size, chunk_for_memory(planner.tables, config.run.memory_mb))
+        self.chunk_size = min(chunk_size or config.run.chunk_size,
+                              chunk_for_memory(planner.tables, config.run.memory_mb))
+        if chunk_size is None:
+            # Even chunks: the fewest that hold the run, each rounded up to a multiple of 256,
+            # so 10,000 trials run as two chunks of 5,120, not two of 8,192 (a third wasted).
+            chunks = -(-config.run.trials // self.chunk_size)
+            even = -(-config.run.trials // chunks)
+            self.chunk_size = min(self.chunk_size, -(-even // 256) * 256)
         self.sharding = None
         if devices is not None and len(devices) > 1:
             # Shard the trial axis over a 1-D mesh; every device gets an equal slice.
@@ -243,11 +254,15 @@ class Simulator:
         trial_index = np.arange(start, start + self.chunk_size, dtype=np.int32)
         trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
                        else jnp.asarray(trial_index))
+        timed = {}
+        if self.classes is not None:
+            motion = self.classes.motion
+            timed = dict(arrivals=self.classes.device(self.sharding, view=True),
+                         phase_grid=motion.phase_grid,
+                         random_phase=motion.failure_phase is None, speed=motion.speed)
         rows, uncovered, high, timing = run_chunk(
             self.planner.tables, self.ftables, self.params[index], key, trial_index,
-            jnp.int32(trials), self.movers, fail=self.fail,
-            phase_grid=self.classes.motion.phase_grid if self.classes else 0,
-            random_phase=self.classes is not None and self.classes.motion.failure_phase is None)
+            jnp.int32(trials), self.movers, fail=self.fail, **timed)
         if timing is not None:
             times = self.transit_times(timing)
             rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,
@@ -255,13 +270,14 @@ class Simulator:
         return rows, uncovered, high
 
     def transit_times(self, timing: dict):
-        """The chunk's recovery times and distances, tabulating the classes it meets first."""
+        """The chunk's recovery times and distances (the engine's, unless a class or row was
+        missing from the tables: then tabulate what the chunk met and look them up again)."""
         motion = self.classes.motion
         options = dict(phase_grid=motion.phase_grid, random_phase=motion.failure_phase is None,
                        speed=motion.speed)
         args = (timing["distinct"], timing["multiplicity"], timing["count"], timing["row"])
-        times = chunk_times(*self.classes.device(self.sharding), *args, **options)
-        if bool(times.missing.any()):
+        times = timing["times"]
+        if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
             times = chunk_times(*self.classes.device(self.sharding), *args, **options)

@@ -356,12 +356,17 @@ class ClassTables:
         self.width = offset_width(max(levels, 2))  # the widest level's (see offset_width)
         self.lookup = np.full((max(levels - 1, 1), self.width, self.width), -1, np.int32)
         self.rows = len(motion.row_phases)
-        self.index = np.full((64, self.rows), -1, np.int32)
-        self.pool = np.zeros((4096, 2 * motion.phase_grid), np.float32)
+        self.index = np.full((self.VIEW[0], self.rows), -1, np.int32)
+        self.pool = np.zeros((self.VIEW[1], 2 * motion.phase_grid), np.float32)
         self.codes: list[int] = []  # a class code (quarter turn 0) per class index
         self.rows_built = 0
         self.build_seconds = 0.0
-        self._device = None
+        self._device = {}
+
+    #: (classes, pool rows) of the fixed-shape view the Monte-Carlo program reads (the
+    #: tables start at this size and only grow, so the view never changes shape and the
+    #: program is compiled once).
+    VIEW = (64, 4096)
 
     @property
     def count(self) -> int:
@@ -412,22 +417,25 @@ class ClassTables:
                 self.pool[slots[at]] = np.concatenate([T, T], axis=1)
             self.index[c, row] = slots
             self.rows_built += len(todo)
-            self._device = None
+            self._device = {}
         self.build_seconds += time.perf_counter() - t0
         return len(todo)
 
-    def device(self, sharding=None):
+    def device(self, sharding=None, view: bool = False):
         """``(pool, index, lookup)`` as device arrays; with a trial ``sharding``, a copy on
-        each of its devices (else every call would ship them there again)."""
-        if self._device is None:
+        each of its devices (else every call would ship them there again). ``view``: only the
+        first :attr:`VIEW` classes and rows; a class or row past them reads as missing."""
+        if view not in self._device:
             where = None
             if sharding is not None:
                 from jax.sharding import NamedSharding, PartitionSpec
 
                 where = NamedSharding(sharding.mesh, PartitionSpec())
-            self._device = tuple(jax.device_put(x, where)
-                                 for x in (self.pool, self.index, self.lookup))
-        return self._device
+            arrays = (self.pool, self.index, self.lookup)
+            if view:
+                arrays = (self.pool[: self.VIEW[1]], self.index[: self.VIEW[0]], self.lookup)
+            self._device[view] = tuple(jax.device_put(x, where) for x in arrays)
+        return self._device[view]
 
 
 class Times(NamedTuple):
@@ -454,7 +462,8 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
                    jnp.clip((cy - 1) // 2, 0, lookup.shape[2] - 1)]
         shift = q * (N // 4)
         row = (row_base - shift) % N if random_phase else q
-        return jnp.where(c >= 0, index[jnp.maximum(c, 0), row], -1), shift
+        k = jnp.where((c >= 0) & (c < index.shape[0]), index[jnp.clip(c, 0, index.shape[0] - 1), row], -1)
+        return jnp.where(k < pool.shape[0], k, -1), shift  # past a view's end: missing
 
     def worse(s, carry):
         worst, missing, dist = carry

@@ -12,7 +12,8 @@ from mcres.config import ConfigError, parse_config
 from mcres.dubins import airplane_path, airplane_path_length, sample_airplane_path
 from mcres.montecarlo import Simulator, sample_failures
 from mcres.scenario import Planner
-from mcres.transitions import (OVERSAMPLE, arrivals, break_off, decode, encode, quarter_turn)
+from mcres.transitions import (OVERSAMPLE, ClassTables, arrivals, break_off, decode, encode,
+                               quarter_turn)
 
 GRID = 72  # a coarse phase grid keeps the reference quick; the rule is the same
 
@@ -70,6 +71,20 @@ def test_a_fixed_failure_phase_gives_the_reference_at_that_phase(uh_grid):
         outcome = reference.recover(packing, masks[t].nonzero()[0].tolist())
         ref = reference.transits(packing, motion, outcome, 2.5)
         assert abs(int(rows["recovery_ms"][t]) / 1000 - ref.recovery_time) <= step_seconds(motion, 2) + 1e-3
+
+
+@pytest.mark.parametrize("view", [(2, 4096), (64, 16)])  # too few classes; too few rows
+def test_times_past_the_engines_view_of_the_tables_are_the_same(uh_grid, monkeypatch, view):
+    # The Monte-Carlo program reads a fixed-shape view of the arrival tables; movers whose
+    # class or row lies past it read as missing and are timed by a lookup in the whole tables.
+    _, wide = engine_rows(uh_grid, 14, 64)  # k = 100: movers of many classes
+    monkeypatch.setattr(ClassTables, "VIEW", view)
+    simulator, _ = engine_rows(uh_grid, 14, 64)  # builds the rows these trials need
+    assert simulator.classes.count > view[0] or simulator.classes.rows_built > view[1]
+    rows, _, _ = jax.device_get(simulator.chunk(jax.random.key(0), 0, 64, 14))  # reads the view
+    narrow = {k: np.asarray(v) for k, v in rows.items()}
+    for name in ("recovery_ms", "distance_dm", "phase_index"):
+        assert (wide[name] == narrow[name]).all(), name
 
 
 def test_class_codes_round_trip_and_quarter_turns_are_rotations():
