@@ -56,6 +56,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
           reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
           devices: list | None = None) -> dict:
     """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
+    config = config.with_run(trials=trials)  # the chunk a run of this many trials gets
     planner = Planner(config)
     simulator = Simulator(planner, chunk_size=chunk_size, devices=devices)
     seed = config.run.seed

@@ -225,7 +225,7 @@ class Simulator:
                               chunk_for_memory(planner.tables, config.run.memory_mb))
         if chunk_size is None:
             # Even chunks: the fewest that hold the run, each rounded up to a multiple of 256,
-            # so 10,000 trials run as two chunks of 5,120, not two of 8,192 (a third wasted).
+            # so 10,000 trials run as three chunks of 3,584, not three of 4,096.
             chunks = -(-config.run.trials // self.chunk_size)
             even = -(-config.run.trials // chunks)
             self.chunk_size = min(self.chunk_size, -(-even // 256) * 256)
