@@ -196,7 +196,7 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity, "row": row,
               "count": tuple(c.max(initial=0) for c in count)}
     if arrivals is not None:
-        # In the same program: no second dispatch, no round trip of the codes (UH ~12 % faster).
+        # In the same program: no second dispatch, no round trip of the codes.
         timing["times"] = chunk_times(
             *arrivals, distinct, multiplicity, timing["count"], row, phase_grid=phase_grid,
             random_phase=random_phase, speed=speed)
@@ -245,24 +245,23 @@ class Simulator:
         self.ftables = build_failure_tables(planner.packing)
         self.compile_s = None
         self.classes = self.movers = None
+        self.timing = {}  # the transit times' static options (see run_chunk)
         if planner.timed:
             self.movers = build_mover_tables(planner.packing, planner.tables)
             self.classes = ClassTables(planner.motion, planner.packing.levels)
+            motion = planner.motion
+            self.timing = dict(phase_grid=motion.phase_grid,
+                               random_phase=motion.failure_phase is None, speed=motion.speed)
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
         trial_index = np.arange(start, start + self.chunk_size, dtype=np.int32)
         trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
                        else jnp.asarray(trial_index))
-        timed = {}
-        if self.classes is not None:
-            motion = self.classes.motion
-            timed = dict(arrivals=self.classes.device(self.sharding, view=True),
-                         phase_grid=motion.phase_grid,
-                         random_phase=motion.failure_phase is None, speed=motion.speed)
+        arrivals = self.classes.device(self.sharding, view=True) if self.classes else None
         rows, uncovered, high, timing = run_chunk(
             self.planner.tables, self.ftables, self.params[index], key, trial_index,
-            jnp.int32(trials), self.movers, fail=self.fail, **timed)
+            jnp.int32(trials), self.movers, arrivals, fail=self.fail, **self.timing)
         if timing is not None:
             times = self.transit_times(timing)
             rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,
@@ -272,15 +271,12 @@ class Simulator:
     def transit_times(self, timing: dict):
         """The chunk's recovery times and distances (the engine's, unless a class or row was
         missing from the tables: then tabulate what the chunk met and look them up again)."""
-        motion = self.classes.motion
-        options = dict(phase_grid=motion.phase_grid, random_phase=motion.failure_phase is None,
-                       speed=motion.speed)
         args = (timing["distinct"], timing["multiplicity"], timing["count"], timing["row"])
         times = timing["times"]
         if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
-            times = chunk_times(*self.classes.device(self.sharding), *args, **options)
+            times = chunk_times(*self.classes.device(self.sharding), *args, **self.timing)
         return times
 
     def run_point(self, index: int, trials: int, seed: int, progress=None,

@@ -462,8 +462,10 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
                    jnp.clip((cy - 1) // 2, 0, lookup.shape[2] - 1)]
         shift = q * (N // 4)
         row = (row_base - shift) % N if random_phase else q
-        k = jnp.where((c >= 0) & (c < index.shape[0]), index[jnp.clip(c, 0, index.shape[0] - 1), row], -1)
-        return jnp.where(k < pool.shape[0], k, -1), shift  # past a view's end: missing
+        # A class or row past the end of a view of the tables reads as missing.
+        known = (c >= 0) & (c < index.shape[0])
+        k = jnp.where(known, index[jnp.clip(c, 0, index.shape[0] - 1), row], -1)
+        return jnp.where(k < pool.shape[0], k, -1), shift
 
     def worse(s, carry):
         worst, missing, dist = carry
@@ -561,7 +563,7 @@ def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np
                         np.mod(theta + np.pi / 2, 2 * np.pi)], axis=1)
     local_join = join_in.copy()
     local_join[:, :2] -= origin_offset
-    size = 1 << max(3, (len(uavs) - 1).bit_length())  # few shapes, few compiles
+    size = _bucket(max(len(uavs), 8))  # few shapes, few compiles
     pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - len(x), 0)])  # noqa: E731
     path = _airplane_path(jnp.asarray(pad(local), jnp.float32), jnp.asarray(pad(local_join), jnp.float32),
                           motion.turn_radius, motion.climb)
