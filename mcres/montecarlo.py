@@ -8,6 +8,7 @@ folds into fixed-size accumulators, so memory does not grow with the number of t
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from functools import partial
@@ -19,7 +20,7 @@ import numpy as np
 
 from .config import ConfigError, KOfN
 from .failures import FailureTables, build_failure_tables, sampler
-from .recovery import Tables, recover
+from .recovery import MAPPED_LANES, Tables, recover
 from .scenario import Planner
 from .transitions import (PHASE_SALT, ClassTables, build_mover_tables, chunk_times,
                           distinct_first, mover_codes)
@@ -151,15 +152,21 @@ class Point:
     acc: Accumulator
 
 
-@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "speed"))
+@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "speed", "mesh", "batch"))
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
               index: jax.Array, trials: jax.Array, movers=None, arrivals=None, *, fail: Callable,
-              phase_grid: int = 0, random_phase: bool = False, speed: float = 0.0):
+              phase_grid: int = 0, random_phase: bool = False, speed: float = 0.0, mesh=None,
+              batch: int | None = None):
     """The trials ``index`` (those ``< trials`` count): per-trial rows and per-leaf totals.
 
     Jitted once per table shapes, failure model and chunk size; every argument but ``fail`` is
-    traced, so new seeds, sweep values and configs of the same shape reuse the program. When
-    ``index`` is sharded over devices, XLA partitions the whole chunk along it.
+    traced, so new seeds, sweep values and configs of the same shape reuse the program.
+
+    With a ``mesh`` (a 1-D :class:`jax.sharding.Mesh` over axis ``"trials"``), each device runs
+    its slice of ``index`` as a program of its own (``shard_map``) and only the per-leaf totals
+    are summed across devices. Partitioned by plain sharded ``jit`` instead, the lending loops'
+    stop test spans the whole chunk, so the devices meet every loop step, and two CPU devices
+    ran no faster than one.
 
     With ``movers`` (:class:`mcres.transitions.MoverTables`), also what the transit times
     need: every mover's class code per level, the distinct codes first, their largest count
@@ -168,7 +175,37 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     transit times from those tables (``"times"``; where one is ``missing``, tabulate and call
     :func:`chunk_times` on the whole tables).
     """
+    options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, speed=speed,
+                   batch=batch)
+    args = (tables, ftables, params, key, index, trials, movers, arrivals)
+    if mesh is None:
+        return _chunk(*args, axis=None, **options)
+    from jax.sharding import PartitionSpec as P
+
+    split = P("trials")
+    timing = None
+    if movers is not None:
+        timing = {"codes": split, "distinct": split, "multiplicity": split, "row": split,
+                  "count": P()}
+        if arrivals is not None:
+            timing["times"] = split
+    local = jax.shard_map(partial(_chunk, axis="trials", **options), mesh=mesh,
+                          in_specs=(P(),) * 4 + (split,) + (P(),) * 3,
+                          out_specs=(split, P(), P(), timing), check_vma=False)
+    return local(*args)
+
+
+def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fail, phase_grid,
+           random_phase, speed, batch, axis):
+    """:func:`run_chunk` on one device's trials; totals are summed over mesh ``axis``.
+
+    The trials go through in batches of :func:`batch_size` (a loop over batches, each batch
+    vectorised): a small batch's state stays in cache, and its lending and timing loops run
+    only as long as its own busiest trial.
+    """
     size = index.shape[0]
+    step = math.gcd(size, batch or batch_size(tables, size))
+
     def trial(t):
         trial_key = jax.random.fold_in(key, t)
         failed = fail(trial_key, ftables, params)
@@ -181,26 +218,52 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
                if random_phase else jnp.int32(0))
         return outcome, (codes, *(tuple(part) for part in zip(*distinct)), row)
 
-    valid = index < trials
-    out, moved = jax.vmap(trial)(index)
-    leaf_level = out.leaf_level.reshape(size, -1)  # (size, level-1 grid positions)
-    # Count over the trials first, then pick the leaves out: one small gather, not one per trial.
-    uncovered = ((leaf_level == 0) & valid[:, None]).sum(axis=0)[tables.leaf_pos]
-    high = ((leaf_level >= 2) & valid[:, None]).sum(axis=0)[tables.leaf_pos]
-    rows = {name: getattr(out, name) for name in
-            ("success", "n_failed", "levels", "top_level", "moves",
-             "covered_weight", "quality_weight")}
-    if moved is None:
+    def one_batch(index):
+        out, moved = jax.vmap(trial)(index)
+        valid = (index < trials)[:, None]
+        leaf_level = out.leaf_level.reshape(step, -1)  # (step, level-1 grid positions)
+        # Count over the trials first; the leaves are picked out once, at the end.
+        counts = (((leaf_level == 0) & valid).sum(axis=0, dtype=jnp.int32),
+                  ((leaf_level >= 2) & valid).sum(axis=0, dtype=jnp.int32))
+        rows = {name: getattr(out, name) for name in
+                ("success", "n_failed", "levels", "top_level", "moves",
+                 "covered_weight", "quality_weight")}
+        if moved is None:
+            return rows, counts, None
+        codes, distinct, multiplicity, count, row = moved
+        count = tuple(c.max(initial=0) for c in count)
+        timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity,
+                  "row": row, "count": count}
+        if arrivals is not None:
+            # In the same program: no second dispatch, no round trip of the codes.
+            timing["times"] = chunk_times(
+                *arrivals, distinct, multiplicity, count, row, phase_grid=phase_grid,
+                random_phase=random_phase, speed=speed)
+        return rows, counts, timing
+
+    rows, counts, timing = jax.lax.map(one_batch, index.reshape(size // step, step))
+    trials_first = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
+    rows = jax.tree.map(trials_first, rows)
+    total = (lambda x: x) if axis is None else partial(jax.lax.psum, axis_name=axis)
+    uncovered, high = (total(c.sum(axis=0))[tables.leaf_pos] for c in counts)
+    if timing is None:
         return rows, uncovered, high, None
-    codes, distinct, multiplicity, count, row = moved
-    timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity, "row": row,
-              "count": tuple(c.max(initial=0) for c in count)}
-    if arrivals is not None:
-        # In the same program: no second dispatch, no round trip of the codes.
-        timing["times"] = chunk_times(
-            *arrivals, distinct, multiplicity, timing["count"], row, phase_grid=phase_grid,
-            random_phase=random_phase, speed=speed)
+    count = timing.pop("count")
+    most = (lambda x: x) if axis is None else partial(jax.lax.pmax, axis_name=axis)
+    timing = jax.tree.map(trials_first, timing)
+    timing["count"] = tuple(most(c.max()) for c in count)
     return rows, uncovered, high, timing
+
+
+#: Trials per batch are chosen so that a batch's level-1 grids hold about this many positions.
+BATCH_POSITIONS = 32768
+
+
+def batch_size(tables: Tables, size: int) -> int:
+    """Trials per batch in a chunk of ``size``: the power of two nearest ``BATCH_POSITIONS``
+    grid positions (at least ``MAPPED_LANES``, see :mod:`mcres.recovery`) that divides ``size``."""
+    want = max(MAPPED_LANES, BATCH_POSITIONS // tables.exists[0].size)
+    return math.gcd(size, 1 << (want.bit_length() - 1))
 
 
 #: Engine memory per trial and level-1 grid position, bytes: about 38 measured on
@@ -229,12 +292,14 @@ class Simulator:
             chunks = -(-config.run.trials // self.chunk_size)
             even = -(-config.run.trials // chunks)
             self.chunk_size = min(self.chunk_size, -(-even // 256) * 256)
-        self.sharding = None
+        self.sharding = self.mesh = None
+        self.batch = None  # trials per batch inside a chunk (None: batch_size's choice)
         if devices is not None and len(devices) > 1:
             # Shard the trial axis over a 1-D mesh; every device gets an equal slice.
             from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-            self.sharding = NamedSharding(Mesh(np.asarray(devices), ("trials",)), PartitionSpec("trials"))
+            self.mesh = Mesh(np.asarray(devices), ("trials",))
+            self.sharding = NamedSharding(self.mesh, PartitionSpec("trials"))
             self.chunk_size = -(-self.chunk_size // len(devices)) * len(devices)
         n = planner.packing.n_leaves
         self.points = config.failure_points()
@@ -261,7 +326,8 @@ class Simulator:
         arrivals = self.classes.device(self.sharding, view=True) if self.classes else None
         rows, uncovered, high, timing = run_chunk(
             self.planner.tables, self.ftables, self.params[index], key, trial_index,
-            jnp.int32(trials), self.movers, arrivals, fail=self.fail, **self.timing)
+            jnp.int32(trials), self.movers, arrivals, fail=self.fail, mesh=self.mesh, batch=self.batch,
+            **self.timing)
         if timing is not None:
             times = self.transit_times(timing)
             rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,

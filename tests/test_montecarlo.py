@@ -9,6 +9,7 @@ from scipy import stats
 from mcres.failures import build_failure_tables, cluster, cluster_points, iid, k_of_n
 from mcres.montecarlo import Simulator
 from mcres.run import simulate
+from mcres.scenario import Planner
 
 
 def keys(count, seed=0):
@@ -65,15 +66,15 @@ def test_cluster_centres_fall_inside_the_area(campus_planner):
     assert inside.all()
 
 
+def acc_totals(a):
+    return (a.trials, a.success, a.failed, a.level_count.tolist(), a.top_level.tolist(),
+            a.moves.tolist(), a.covered_weight, a.quality_weight, a.qoc_hist.tolist(),
+            a.leaf_uncovered.tolist(), a.leaf_high.tolist(),
+            a.time_ms, a.time_sq, a.distance_dm, a.time_hist.tolist())
+
+
 def integer_totals(result):
-    out = []
-    for p in result.points:
-        a = p.acc
-        out.append((a.trials, a.success, a.failed, a.level_count.tolist(), a.top_level.tolist(),
-                    a.moves.tolist(), a.covered_weight, a.quality_weight, a.qoc_hist.tolist(),
-                    a.leaf_uncovered.tolist(), a.leaf_high.tolist(),
-                    a.time_ms, a.time_sq, a.distance_dm, a.time_hist.tolist()))
-    return out
+    return [acc_totals(p.acc) for p in result.points]
 
 
 @pytest.fixture(scope="module")
@@ -96,6 +97,18 @@ def test_chunk_size_does_not_change_integer_results(short_uh):
     small = simulate(short_uh, trials=5000, seed=2, chunk_size=1000)
     large = simulate(short_uh, trials=5000, seed=2, chunk_size=4096)
     assert integer_totals(small) == integer_totals(large)
+
+
+def test_batches_inside_a_chunk_do_not_change_results(short_uh):
+    # A chunk runs as a loop over batches; their size must not show in any total, times too.
+    planner = Planner(short_uh)
+    totals = []
+    for batch in (None, 2):
+        simulator = Simulator(planner, chunk_size=512)
+        simulator.batch = batch
+        totals.append(acc_totals(simulator.run_point(1, 1000, seed=5)))
+    assert totals[0] == totals[1]
+    assert totals[0][11] > 0 and totals[0][5][1] > 0  # timed, and lends happened
 
 
 def test_summary_points_follow_the_contract(short_uh):
