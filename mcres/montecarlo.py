@@ -206,20 +206,25 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
     size = index.shape[0]
     step = math.gcd(size, batch or batch_size(tables, size))
 
-    def trial(t):
-        trial_key = jax.random.fold_in(key, t)
-        failed = fail(trial_key, ftables, params)
+    # The draws, for the whole slice at once: their loops (Floyd's steps) launch many small
+    # kernels, which a batch of 128 would not amortise.
+    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
+    failed = jax.vmap(lambda k: fail(k, ftables, params))(keys)
+    phase = (jax.vmap(lambda k: jax.random.randint(jax.random.fold_in(k, PHASE_SALT), (), 0,
+                                                   phase_grid))(keys)
+             if random_phase else jnp.zeros(size, jnp.int32))
+
+    def trial(failed):
         outcome, _ = recover(tables, failed, trace=False)
         if movers is None:
             return outcome, None
         codes = mover_codes(movers, outcome.occupant)
         distinct = tuple(distinct_first(c, level) for level, c in enumerate(codes, start=2))
-        row = (jax.random.randint(jax.random.fold_in(trial_key, PHASE_SALT), (), 0, phase_grid)
-               if random_phase else jnp.int32(0))
-        return outcome, (codes, *(tuple(part) for part in zip(*distinct)), row)
+        return outcome, (codes, *(tuple(part) for part in zip(*distinct)))
 
-    def one_batch(index):
-        out, moved = jax.vmap(trial)(index)
+    def one_batch(args):
+        index, failed, row = args
+        out, moved = jax.vmap(trial)(failed)
         valid = (index < trials)[:, None]
         leaf_level = out.leaf_level.reshape(step, -1)  # (step, level-1 grid positions)
         # Count over the trials first; the leaves are picked out once, at the end.
@@ -230,7 +235,7 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
                  "covered_weight", "quality_weight")}
         if moved is None:
             return rows, counts, None
-        codes, distinct, multiplicity, count, row = moved
+        codes, distinct, multiplicity, count = moved
         count = tuple(c.max(initial=0) for c in count)
         timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity,
                   "row": row, "count": count}
@@ -241,7 +246,8 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
                 random_phase=random_phase, speed=speed)
         return rows, counts, timing
 
-    rows, counts, timing = jax.lax.map(one_batch, index.reshape(size // step, step))
+    batches = lambda x: x.reshape((size // step, step) + x.shape[1:])  # noqa: E731
+    rows, counts, timing = jax.lax.map(one_batch, (batches(index), batches(failed), batches(phase)))
     trials_first = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
     rows = jax.tree.map(trials_first, rows)
     total = (lambda x: x) if axis is None else partial(jax.lax.psum, axis_name=axis)

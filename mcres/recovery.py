@@ -464,61 +464,33 @@ def _untraced_vmap(axis_size: int, in_batched, tables: Tables, failed: jax.Array
     """
     tables_batched, failed_batched = in_batched
     lanes = math.gcd(axis_size, MAPPED_LANES)
-    batched_tables = any(jax.tree.leaves(tables_batched))
-    if (batched_tables or not failed_batched or jax.default_backend() != "cpu"
-            or tables.exists[0].size < MAPPED_GRID_MIN):
+    if any(jax.tree.leaves(tables_batched)) or not failed_batched:
         axes = (jax.tree.map(lambda b: 0 if b else None, tables_batched), 0 if failed_batched else None)
         out = jax.vmap(lambda t, f: _recover(t, f, False)[0], in_axes=axes)(tables, failed)
+    elif jax.default_backend() != "cpu" or tables.exists[0].size < MAPPED_GRID_MIN:
+        out = _recover_batch(tables, failed)
     else:
         steps = failed.reshape((lanes, axis_size // lanes) + failed.shape[1:]).swapaxes(0, 1)
-        out = jax.lax.map(jax.vmap(lambda f: _recover(tables, f, False)[0]), steps)
+        out = jax.lax.map(functools.partial(_recover_batch, tables), steps)
         out = jax.tree.map(lambda x: x.swapaxes(0, 1).reshape((axis_size,) + x.shape[2:]), out)
     return out, jax.tree.map(lambda _: True, out)
 
 
 def _recover(tables: Tables, failed: jax.Array, trace: bool) -> tuple[Outcome, Trace | None]:
     """:func:`recover` itself."""
-    L = tables.levels
-    alive = (tables.leaf_id >= 0) & ~failed[jnp.clip(tables.leaf_id, 0, tables.n - 1)]
-    occupant = [jnp.where(alive, tables.leaf_id, -1)]
-    for level in range(2, L + 1):
-        occupant.append(jnp.full(tables.exists[level - 1].shape, -1, tables.leaf_id.dtype))
-
-    promoted, lent, lender, second = [], [], [], []
-    for level in range(2, L + 1):
-        occupant, chosen, orphan, inside = _promote(tables, occupant, level)
-        occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace)
-        promoted.append(chosen)
-        lent.append(x1)
-        lender.append(lender_cell)
-        second.append(x2)
-
-    # Lowest covering level per leaf, top-down.
-    leaf_level = jnp.where(occupant[L - 1] >= 0, L, 0)
-    for lv in range(L - 1, 0, -1):
-        leaf_level = jnp.where(occupant[lv - 1] >= 0, lv, _spread(leaf_level, 1))
-    deployed = tables.exists[0]
-    leaf_level = jnp.where(deployed, leaf_level, 0).astype(jnp.int32)
-    covered = leaf_level > 0
-    quality = jnp.where(covered, jnp.left_shift(1, jnp.maximum(L - leaf_level, 0)), 0)
-    counts = jnp.stack([(o >= 0).sum() for o in occupant]).astype(jnp.int32)
-    used = jnp.where(counts > 0, jnp.arange(1, L + 1), 0).max()
-    total = lambda grids: sum((g >= 0).sum() for g in grids) if grids else 0  # noqa: E731
-    count = total if trace else (lambda counts: sum(counts) if counts else 0)
-    outcome = Outcome(
-        success=~(deployed & ~covered).any(),
-        n_failed=failed.sum().astype(jnp.int32),
-        levels=counts,
-        top_level=jnp.maximum(used, 1).astype(jnp.int32),
-        moves=jnp.stack([total(promoted), count(lent), count(second)]).astype(jnp.int32),
-        covered_weight=(tables.weight * covered).sum(),
-        quality_weight=(tables.weight * quality).sum(),
-        leaf_level=leaf_level,
-        occupant=tuple(occupant[1:]),
-    )
-
+    occupant = _start(tables, failed)
+    records = []
+    for level in range(2, tables.levels + 1):
+        occupant, record = _level(tables, occupant, level, trace)
+        records.append(record)
     if not trace:
-        return outcome, None
+        return _finish(tables, failed, occupant, jnp.stack([sum(r) for r in zip(*records)])
+                       if records else jnp.zeros(3, jnp.int32)), None
+    promoted, lent, lender, second = (list(r) for r in zip(*records)) if records else ([],) * 4
+    total = lambda grids: sum((g >= 0).sum() for g in grids) if grids else 0  # noqa: E731
+    moves = jnp.stack([total(promoted), total(lent), total(second)]).astype(jnp.int32)
+    outcome = _finish(tables, failed, occupant, moves)
+    L = tables.levels
 
     def grid(x, level):
         scale = 2 ** (L + 1 - level)
@@ -533,3 +505,76 @@ def _recover(tables: Tables, failed: jax.Array, trace: bool) -> tuple[Outcome, T
         lender_promoted=tuple(second),
     )
     return outcome, record
+
+
+def _recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
+    """:func:`_recover` untraced over a batch ``failed`` (B, n), a level at a time.
+
+    Once every deployed leaf of every trial in the batch is covered, the levels above have
+    nothing to do (no cell needs a promotion, none is an orphan), so the batch skips them: at
+    the paper's 19 losses no trial goes above level 2.
+    """
+    occupant = jax.vmap(functools.partial(_start, tables))(failed)
+    moves = jnp.zeros((failed.shape[0], 3), jnp.int32)
+    for level in range(2, tables.levels + 1):
+        def run(state, level=level):
+            grids, moves = state
+            grids, counts = jax.vmap(lambda g: _level(tables, g, level, False))(grids)
+            return grids, moves + jnp.stack(counts, axis=-1)
+
+        pending = jax.vmap(functools.partial(_uncovered, tables, level))(occupant).any()
+        occupant, moves = jax.lax.cond(pending, run, lambda state: state, (occupant, moves))
+    return jax.vmap(functools.partial(_finish, tables))(failed, occupant, moves)
+
+
+def _start(tables: Tables, failed: jax.Array) -> list:
+    """The grids before recovery: every surviving UAV over its leaf, nobody higher."""
+    alive = (tables.leaf_id >= 0) & ~failed[jnp.clip(tables.leaf_id, 0, tables.n - 1)]
+    occupant = [jnp.where(alive, tables.leaf_id, -1)]
+    for level in range(2, tables.levels + 1):
+        occupant.append(jnp.full(tables.exists[level - 1].shape, -1, tables.leaf_id.dtype))
+    return occupant
+
+
+def _uncovered(tables: Tables, level: int, occupant: list) -> jax.Array:
+    """Whether a deployed leaf has no UAV over it on levels below ``level``."""
+    covered = occupant[level - 2] >= 0
+    for lv in range(level - 2, 0, -1):
+        covered = (occupant[lv - 1] >= 0) | _spread(covered, 1)
+    return (tables.exists[0] & ~covered).any()
+
+
+def _level(tables: Tables, occupant: list, level: int, trace: bool):
+    """Steps A and B at ``level``: the new grids and what they did (records with ``trace``,
+    else the numbers of promotes, lends and lender-promotes)."""
+    occupant, chosen, orphan, inside = _promote(tables, occupant, level)
+    occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace)
+    if trace:
+        return occupant, (chosen, x1, lender_cell, x2)
+    return occupant, ((chosen >= 0).sum(dtype=jnp.int32), x1, x2)
+
+
+def _finish(tables: Tables, failed: jax.Array, occupant: list, moves: jax.Array) -> Outcome:
+    """The outcome of the final grids."""
+    L = tables.levels
+    # Lowest covering level per leaf, top-down.
+    leaf_level = jnp.where(occupant[L - 1] >= 0, L, 0)
+    for lv in range(L - 1, 0, -1):
+        leaf_level = jnp.where(occupant[lv - 1] >= 0, lv, _spread(leaf_level, 1))
+    deployed = tables.exists[0]
+    leaf_level = jnp.where(deployed, leaf_level, 0).astype(jnp.int32)
+    covered = leaf_level > 0
+    quality = jnp.where(covered, jnp.left_shift(1, jnp.maximum(L - leaf_level, 0)), 0)
+    counts = jnp.stack([(o >= 0).sum() for o in occupant]).astype(jnp.int32)
+    used = jnp.where(counts > 0, jnp.arange(1, L + 1), 0).max()
+    return Outcome(
+        success=~(deployed & ~covered).any(),
+        n_failed=failed.sum().astype(jnp.int32),
+        levels=counts,
+        top_level=jnp.maximum(used, 1).astype(jnp.int32),
+        moves=moves.astype(jnp.int32),
+        covered_weight=(tables.weight * covered).sum(),
+        quality_weight=(tables.weight * quality).sum(),
+        leaf_level=leaf_level,
+        occupant=tuple(occupant[1:]),
+    )

@@ -63,6 +63,27 @@ def test_batched_lending_loop_matches_one_scenario_at_a_time(uh_planner):
     assert_same_outcomes(batched, stacked)
 
 
+@pytest.mark.parametrize("heavy", [False, True])
+def test_levels_a_covered_batch_skips_give_the_same_outcomes(uh_planner, heavy):
+    # At most 3 losses leave every level-2 cell a survivor: after level 2 the whole batch is
+    # covered and skips levels 3 and 4 (no losses: level 2 too). One heavy trial makes the
+    # batch run every level for all of its trials.
+    tables, n = uh_planner.tables, uh_planner.packing.n_leaves
+    rng = random.Random(9)
+    scenarios = [sorted(rng.sample(range(n), t % 4)) for t in range(32)]
+    if heavy:
+        scenarios[5] = list(range(n // 2))
+    masks = jnp.asarray(np.stack([uh_planner.failed_mask(s) for s in scenarios]))
+    batched = untraced(tables, masks)
+    one = jax.jit(lambda m: recovery.recover(tables, m, trace=False)[0])
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[one(m) for m in masks])
+    assert_same_outcomes(batched, stacked)
+    assert (int(batched.top_level.max()) > 2) == heavy
+    for t in (0, 3, 5, 7):
+        want = reference.recover(uh_planner.packing, scenarios[t])
+        assert [int(v) for v in batched.levels[t]] == [want.levels[lv] for lv in range(1, 5)]
+
+
 def test_floyd_words_are_the_trial_keys_bits(uh_planner):
     n = uh_planner.packing.n_leaves
     key = jax.random.fold_in(jax.random.key(3), 17)
