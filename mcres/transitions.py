@@ -479,14 +479,17 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
     def level(dist, many, count):
         worst, missing, _ = jax.lax.fori_loop(0, count, worse,
                                               (jnp.zeros(N, jnp.float32), jnp.bool_(False), dist))
-        best = jnp.argmin(worst)  # the first of the smallest latest arrivals
+        # The first of the smallest latest arrivals, as two plain minima: XLA's CPU argmin
+        # (a reduction over value and index pairs) took as long as the rest of the times.
+        least = worst.min()
+        best = jnp.where(worst == least, jnp.arange(N), N).min() % N
 
         def flown(s, total):  # every mover of a class flies the same time
             k, shift = locate(dist[s])
             metres = speed * pool[jnp.maximum(k, 0), (best - shift) % N]
             return total + jnp.round(metres * 10).astype(jnp.int32) * many[s]
 
-        return worst[best], jax.lax.fori_loop(0, count, flown, jnp.int32(0)), missing
+        return least, jax.lax.fori_loop(0, count, flown, jnp.int32(0)), missing
 
     nobody = lambda *_: (jnp.float32(0), jnp.int32(0), jnp.bool_(False))  # noqa: E731
     latest, distance, missing = jnp.float32(0), jnp.int32(0), jnp.bool_(False)
