@@ -136,7 +136,9 @@ class Sweep(_Model):
 class Run(_Model):
     trials: int = Field(10_000, ge=1, le=2**31 - 1)  # trial indices are int32
     seed: int = Field(0, ge=0, lt=2**32)
-    chunk_size: int = Field(4096, ge=1, le=1 << 20)  # as fast as 8192 on UH here, half the memory
+    # A chunk runs as small batches, so its memory hardly grows with its size; on UH 8192 was
+    # as fast as 16384 and faster than 4096 (fewer calls).
+    chunk_size: int = Field(8192, ge=1, le=1 << 20)
     memory_mb: int = Field(2048, ge=16, description="engine memory for one chunk; caps chunk_size")
 
 

@@ -17,6 +17,7 @@ from typing import Callable, Iterable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .config import ConfigError, KOfN
 from .failures import FailureTables, build_failure_tables, sampler
@@ -294,16 +295,14 @@ class Simulator:
                               chunk_for_memory(planner.tables, config.run.memory_mb))
         if chunk_size is None:
             # Even chunks: the fewest that hold the run, each rounded up to a multiple of 256,
-            # so 10,000 trials run as three chunks of 3,584, not three of 4,096.
+            # so 10,000 trials run as two chunks of 5,120, not two of 8,192.
             chunks = -(-config.run.trials // self.chunk_size)
             even = -(-config.run.trials // chunks)
             self.chunk_size = min(self.chunk_size, -(-even // 256) * 256)
-        self.sharding = self.mesh = None
+        self.sharding = self.mesh = self._replicated = None
         self.batch = None  # trials per batch inside a chunk (None: batch_size's choice)
         if devices is not None and len(devices) > 1:
             # Shard the trial axis over a 1-D mesh; every device gets an equal slice.
-            from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
             self.mesh = Mesh(np.asarray(devices), ("trials",))
             self.sharding = NamedSharding(self.mesh, PartitionSpec("trials"))
             self.chunk_size = -(-self.chunk_size // len(devices)) * len(devices)
@@ -323,6 +322,14 @@ class Simulator:
             motion = planner.motion
             self.timing = dict(phase_grid=motion.phase_grid,
                                random_phase=motion.failure_phase is None, speed=motion.speed)
+        self.tables = planner.tables
+        if self.mesh is not None:
+            # Every device holds its own copy of the tables, made once: arrays on one device
+            # would be copied to the others at every call (a third of UH's run time, measured).
+            replicated = NamedSharding(self.mesh, PartitionSpec())
+            self.tables, self.ftables, self.params, self.movers = jax.device_put(
+                (self.tables, self.ftables, self.params, self.movers), replicated)
+            self._replicated = replicated
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
@@ -330,9 +337,10 @@ class Simulator:
         trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
                        else jnp.asarray(trial_index))
         arrivals = self.classes.device(self.sharding, view=True) if self.classes else None
+        key, trials = jax.device_put((key, jnp.int32(trials)), self._replicated)
         rows, uncovered, high, timing = run_chunk(
-            self.planner.tables, self.ftables, self.params[index], key, trial_index,
-            jnp.int32(trials), self.movers, arrivals, fail=self.fail, mesh=self.mesh, batch=self.batch,
+            self.tables, self.ftables, self.params[index], key, trial_index, trials,
+            self.movers, arrivals, fail=self.fail, mesh=self.mesh, batch=self.batch,
             **self.timing)
         if timing is not None:
             times = self.transit_times(timing)
