@@ -262,8 +262,10 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
     return rows, uncovered, high, timing
 
 
-#: Trials per batch are chosen so that a batch's level-1 grids hold about this many positions.
-BATCH_POSITIONS = 32768
+#: Trials per batch are chosen so that a batch's level-1 grids hold about this many positions:
+#: 32 UH trials (16 and 32 ran rules-only UH at 481-507k trials/s, 128 at 443-466k, in
+#: interleaved runs on the 2-core dev VM).
+BATCH_POSITIONS = 8192
 
 
 def batch_size(tables: Tables, size: int) -> int:
