@@ -181,8 +181,7 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     args = (tables, ftables, params, key, index, trials, movers, arrivals)
     if mesh is None:
         return _chunk(*args, axis=None, **options)
-    from jax.sharding import PartitionSpec as P
-
+    P = PartitionSpec
     split = P("trials")
     timing = None
     if movers is not None:
@@ -208,7 +207,7 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
     step = math.gcd(size, batch or batch_size(tables, size))
 
     # The draws, for the whole slice at once: their loops (Floyd's steps) launch many small
-    # kernels, which a batch of 128 would not amortise.
+    # kernels, which a small batch would not amortise.
     keys = jax.vmap(partial(jax.random.fold_in, key))(index)
     failed = jax.vmap(lambda k: fail(k, ftables, params))(keys)
     phase = (jax.vmap(lambda k: jax.random.randint(jax.random.fold_in(k, PHASE_SALT), (), 0,
@@ -269,8 +268,9 @@ BATCH_POSITIONS = 8192
 
 
 def batch_size(tables: Tables, size: int) -> int:
-    """Trials per batch in a chunk of ``size``: the power of two nearest ``BATCH_POSITIONS``
-    grid positions (at least ``MAPPED_LANES``, see :mod:`mcres.recovery`) that divides ``size``."""
+    """Trials per batch in a chunk of ``size``: the largest power of two whose grids hold at
+    most ``BATCH_POSITIONS`` positions (at least ``MAPPED_LANES``, see :mod:`mcres.recovery`),
+    cut down to a power of two that divides ``size``."""
     want = max(MAPPED_LANES, BATCH_POSITIONS // tables.exists[0].size)
     return math.gcd(size, 1 << (want.bit_length() - 1))
 
