@@ -338,7 +338,7 @@ class Simulator:
         trial_index = np.arange(start, start + self.chunk_size, dtype=np.int32)
         trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
                        else jnp.asarray(trial_index))
-        arrivals = self.classes.device(self.sharding, view=True) if self.classes else None
+        arrivals = self.classes.device(self._replicated, view=True) if self.classes else None
         key, trials = jax.device_put((key, jnp.int32(trials)), self._replicated)
         rows, uncovered, high, timing = run_chunk(
             self.tables, self.ftables, self.params[index], key, trial_index, trials,
@@ -358,7 +358,7 @@ class Simulator:
         if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
-            times = chunk_times(*self.classes.device(self.sharding), *args, **self.timing)
+            times = chunk_times(*self.classes.device(self._replicated), *args, **self.timing)
         return times
 
     def run_point(self, index: int, trials: int, seed: int, progress=None,

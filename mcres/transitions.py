@@ -421,16 +421,12 @@ class ClassTables:
         self.build_seconds += time.perf_counter() - t0
         return len(todo)
 
-    def device(self, sharding=None, view: bool = False):
-        """``(pool, index, lookup)`` as device arrays; with a trial ``sharding``, a copy on
-        each of its devices (else every call would ship them there again). ``view``: only the
-        first :attr:`VIEW` classes and rows; a class or row past them reads as missing."""
+    def device(self, where=None, view: bool = False):
+        """``(pool, index, lookup)`` as device arrays, put with sharding ``where`` (a replicated
+        one over the trial mesh: a copy on each device, else every call would ship them there
+        again). ``view``: only the first :attr:`VIEW` classes and rows; a class or row past
+        them reads as missing."""
         if view not in self._device:
-            where = None
-            if sharding is not None:
-                from jax.sharding import NamedSharding, PartitionSpec
-
-                where = NamedSharding(sharding.mesh, PartitionSpec())
             arrays = (self.pool, self.index, self.lookup)
             if view:
                 arrays = (self.pool[: self.VIEW[1]], self.index[: self.VIEW[0]], self.lookup)
