@@ -102,13 +102,13 @@ def test_chunk_size_does_not_change_integer_results(short_uh):
 def test_batches_inside_a_chunk_do_not_change_results(short_uh):
     # A chunk runs as a loop over batches; their size must not show in any total, times too.
     planner = Planner(short_uh)
-    totals = []
+    accs = []
     for batch in (None, 2):
         simulator = Simulator(planner, chunk_size=512)
         simulator.batch = batch
-        totals.append(acc_totals(simulator.run_point(1, 1000, seed=5)))
-    assert totals[0] == totals[1]
-    assert totals[0][11] > 0 and totals[0][5][1] > 0  # timed, and lends happened
+        accs.append(simulator.run_point(1, 1000, seed=5))
+    assert acc_totals(accs[0]) == acc_totals(accs[1])
+    assert accs[0].time_ms > 0 and accs[0].moves[1] > 0  # timed, and lends happened
 
 
 def test_summary_points_follow_the_contract(short_uh):
