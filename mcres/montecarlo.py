@@ -335,13 +335,12 @@ class Simulator:
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
-        trial_index = np.arange(start, start + self.chunk_size, dtype=np.int32)
-        trial_index = (jax.device_put(trial_index, self.sharding) if self.sharding is not None
-                       else jnp.asarray(trial_index))
+        trial_index = jax.device_put(np.arange(start, start + self.chunk_size, dtype=np.int32),
+                                     self.sharding)
         arrivals = self.classes.device(self._replicated, view=True) if self.classes else None
-        key, trials = jax.device_put((key, jnp.int32(trials)), self._replicated)
+        key, limit = jax.device_put((key, np.int32(trials)), self._replicated)
         rows, uncovered, high, timing = run_chunk(
-            self.tables, self.ftables, self.params[index], key, trial_index, trials,
+            self.tables, self.ftables, self.params[index], key, trial_index, limit,
             self.movers, arrivals, fail=self.fail, mesh=self.mesh, batch=self.batch,
             **self.timing)
         if timing is not None:
