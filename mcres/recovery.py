@@ -374,15 +374,18 @@ def _lend_step(tables: Tables, level: int, record: bool):
 
     def body(carry):
         grids, inside, orphan, start, lent, lender, second = carry
-        remaining = orphan & (index >= start)
-        active = remaining.any()
-        s = jnp.argmax(remaining)
+        # The next orphan and its lender's direction, as plain minima (XLA's CPU argmax, a
+        # reduction over value-index pairs, costs more).
+        s = jnp.where(orphan & (index >= start), index, cells).min()
+        active = s < cells
+        s = jnp.minimum(s, cells - 1)
         sj, si = s // cols, s % cols
         ni, nj = si + offsets[:, 0], sj + offsets[:, 1]
         ok = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
         ok &= inside[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)] >= 2
-        has = active & ok.any()
-        k = jnp.argmax(ok)
+        k = jnp.where(ok, jnp.arange(len(NEIGHBOUR_OFFSETS)), len(NEIGHBOUR_OFFSETS)).min()
+        has = active & (k < len(NEIGHBOUR_OFFSETS))
+        k = jnp.minimum(k, len(NEIGHBOUR_OFFSETS) - 1)
         lf = nj[k] * cols + ni[k]
         a = tuple(address[lf])
         starts = [(0,) * d + a for d in depths]
@@ -513,18 +516,23 @@ def _recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
     Once every deployed leaf of every trial in the batch is covered, the levels above have
     nothing to do (no cell needs a promotion, none is an orphan), so the batch skips them: at
     the paper's 19 losses no trial goes above level 2.
+
+    The leaf levels go through the levels' conditionals with the grids, computed again by
+    each level that runs: computed once after them instead, XLA recomputes them inside every
+    fused use (the outcome has six).
     """
     occupant = jax.vmap(functools.partial(_start, tables))(failed)
-    moves = jnp.zeros((failed.shape[0], 3), jnp.int32)
+    leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
+    state = (occupant, jnp.zeros((failed.shape[0], 3), jnp.int32), leaf_levels(occupant))
     for level in range(2, tables.levels + 1):
         def run(state, level=level):
-            grids, moves = state
+            grids, moves, _ = state
             grids, counts = jax.vmap(lambda g: _level(tables, g, level, False))(grids)
-            return grids, moves + jnp.stack(counts, axis=-1)
+            return grids, moves + jnp.stack(counts, axis=-1), leaf_levels(grids)
 
-        pending = jax.vmap(functools.partial(_uncovered, tables, level))(occupant).any()
-        occupant, moves = jax.lax.cond(pending, run, lambda state: state, (occupant, moves))
-    return jax.vmap(functools.partial(_finish, tables))(failed, occupant, moves)
+        pending = jax.vmap(functools.partial(_uncovered, tables, level))(state[0]).any()
+        state = jax.lax.cond(pending, run, lambda state: state, state)
+    return jax.vmap(functools.partial(_finish, tables))(failed, *state)
 
 
 def _start(tables: Tables, failed: jax.Array) -> list:
@@ -554,21 +562,27 @@ def _level(tables: Tables, occupant: list, level: int, trace: bool):
     return occupant, ((chosen >= 0).sum(dtype=jnp.int32), x1, x2)
 
 
-def _finish(tables: Tables, failed: jax.Array, occupant: list, moves: jax.Array) -> Outcome:
-    """The outcome of the final grids."""
+def _leaf_levels(tables: Tables, occupant: list) -> jax.Array:
+    """Level-1 array: the lowest level covering each deployed leaf, 0 if none (int32)."""
     L = tables.levels
-    # Lowest covering level per leaf, top-down.
     leaf_level = jnp.where(occupant[L - 1] >= 0, L, 0)
     for lv in range(L - 1, 0, -1):
         leaf_level = jnp.where(occupant[lv - 1] >= 0, lv, _spread(leaf_level, 1))
-    deployed = tables.exists[0]
-    leaf_level = jnp.where(deployed, leaf_level, 0).astype(jnp.int32)
+    return jnp.where(tables.exists[0], leaf_level, 0).astype(jnp.int32)
+
+
+def _finish(tables: Tables, failed: jax.Array, occupant: list, moves: jax.Array,
+            leaf_level: jax.Array | None = None) -> Outcome:
+    """The outcome of the final grids (whose :func:`_leaf_levels` may come computed)."""
+    L = tables.levels
+    if leaf_level is None:
+        leaf_level = _leaf_levels(tables, occupant)
     covered = leaf_level > 0
     quality = jnp.where(covered, jnp.left_shift(1, jnp.maximum(L - leaf_level, 0)), 0)
     counts = jnp.stack([(o >= 0).sum() for o in occupant]).astype(jnp.int32)
     used = jnp.where(counts > 0, jnp.arange(1, L + 1), 0).max()
     return Outcome(
-        success=~(deployed & ~covered).any(),
+        success=~(tables.exists[0] & ~covered).any(),
         n_failed=failed.sum().astype(jnp.int32),
         levels=counts,
         top_level=jnp.maximum(used, 1).astype(jnp.int32),
