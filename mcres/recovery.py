@@ -57,6 +57,8 @@ class Tables:
     #                   centre of the orphan at each of the 8 neighbour offsets of the lender
     to_quad: tuple  # per level: (H_l W_l,) int32 flat quadtree index of each row-major cell
     address: tuple  # per level l >= 2: (H_l W_l, L+3-l) int32 quadtree address of each cell
+    from_quad: tuple  # per level l >= 2: (H_l W_l,) int32 row-major index of each flat
+    #                   quadtree-major cell (the inverse of to_quad)
     levels: int = field(metadata=dict(static=True))
     roots: tuple = field(metadata=dict(static=True))  # (Ry, Rx) root squares
     n: int = field(metadata=dict(static=True))
@@ -151,7 +153,7 @@ def build_tables(packing: Packing) -> Tables:
     ij = packing.cells[0]
     weight[ij[:, 1], ij[:, 0]] = w
 
-    to_quad, address = [], []
+    to_quad, address, from_quad = [], [], []
     for level in range(1, levels + 1):
         rows, cols = packing.grid_shape(level)
         q = quad(np.arange(rows * cols).reshape(rows, cols), level)
@@ -160,6 +162,7 @@ def build_tables(packing: Packing) -> Tables:
         to_quad.append(inverse)
         if level >= 2:
             address.append(np.stack(np.unravel_index(inverse, q.shape), axis=1).astype(np.int32))
+            from_quad.append(q.ravel().astype(np.int32))
 
     lend_rank, self_rank, n_ranks = [], [], []
     for level in range(2, levels + 1):
@@ -182,6 +185,7 @@ def build_tables(packing: Packing) -> Tables:
         lend_rank=tuple(lend_rank),
         to_quad=tuple(jnp.asarray(t.astype(np.int32)) for t in to_quad),
         address=tuple(jnp.asarray(a) for a in address),
+        from_quad=tuple(jnp.asarray(q) for q in from_quad),
         levels=levels,
         roots=(roots[1], roots[0]),
         n=n,
@@ -300,19 +304,12 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     lender (flat row-major arrays); without, only the numbers of lends and lender-promotes,
     which keeps the loop's state small.
     """
-    L = tables.levels
-    scale = 2 ** (L + 1 - level)
-    rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
-    cells = rows * cols
-    perm = tables.to_quad[level - 1]
-    orphan, inside = _row_major(orphan, perm), _row_major(inside, perm)
-    # Lenders only lose UAVs during this step, so an orphan with no neighbour holding two or
-    # more UAVs now never gets one: the loop visits only the orphans that can borrow.
-    padded = jnp.pad(inside.reshape(rows, cols), 1)
-    can_lend = jnp.zeros((rows, cols), bool)
-    for di, dj in NEIGHBOUR_OFFSETS:
-        can_lend |= padded[1 + dj: 1 + dj + rows, 1 + di: 1 + di + cols] >= 2
-    orphan &= can_lend.ravel()
+    # Orphans and counts stay in quadtree-major order: the loop finds the next orphan in cell
+    # order through each cell's row-major index (a table). Reordering them to row-major first
+    # costs a gather per call, and filtering out the orphans with no possible lender a pass
+    # over the neighbours; both cost more than the loop steps they save (measured on UH).
+    cells = orphan.size
+    orphan, inside = orphan.ravel(), inside.ravel()
     dtype = occupant[0].dtype
     none = jnp.full((cells,), -1, dtype)
     if record:
@@ -357,7 +354,8 @@ def _lend_loop(level: int, record: bool):
 
 def _lend_step(tables: Tables, level: int, record: bool):
     """``(cond, body)`` of the lending loop; the carry is (grids of levels 1..``level``,
-    row-major ``inside`` and ``orphan``, the next cell to visit, then the records or counts)."""
+    flat quadtree-major ``inside`` and ``orphan``, the row-major index of the next cell to
+    visit, then the records or counts)."""
     L = tables.levels
     scale = 2 ** (L + 1 - level)
     rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
@@ -365,7 +363,8 @@ def _lend_step(tables: Tables, level: int, record: bool):
     address = tables.address[level - 2]
     depths = [level - lv for lv in range(1, level + 1)]
     tail = (1,) * (L + 3 - level)  # the address axes: fixed to the lender
-    index = jnp.arange(cells)
+    index = tables.from_quad[level - 2]  # cell order of the flat quadtree-major cells
+    to_quad = tables.to_quad[level - 1]
     offsets = jnp.asarray(NEIGHBOUR_OFFSETS, dtype=jnp.int32)
     n_ranks = tables.n_ranks[level - 2]
     lend_rank = tables.lend_rank[level - 2]
@@ -382,7 +381,7 @@ def _lend_step(tables: Tables, level: int, record: bool):
         sj, si = s // cols, s % cols
         ni, nj = si + offsets[:, 0], sj + offsets[:, 1]
         ok = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
-        ok &= inside[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)] >= 2
+        ok &= inside[to_quad[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)]] >= 2
         k = jnp.where(ok, jnp.arange(len(NEIGHBOUR_OFFSETS)), len(NEIGHBOUR_OFFSETS)).min()
         has = active & (k < len(NEIGHBOUR_OFFSETS))
         k = jnp.minimum(k, len(NEIGHBOUR_OFFSETS) - 1)
@@ -417,8 +416,8 @@ def _lend_step(tables: Tables, level: int, record: bool):
         # which makes XLA copy it between layouts every step.
         o = tuple(address[s])
         grids[-1] = grids[-1].at[o].set(jnp.where(has, x1, grids[-1][o]))
-        inside = inside.at[lf].add(-has.astype(dtype))
-        inside = inside.at[s].set(jnp.where(has, 1, inside[s]))
+        inside = inside.at[to_quad[lf]].add(-has.astype(dtype))
+        inside = inside.at[to_quad[s]].set(jnp.where(has, 1, inside[to_quad[s]]))
         if record:
             lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
             lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
