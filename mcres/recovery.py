@@ -520,17 +520,26 @@ def _recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
     each level that runs: computed once after them instead, XLA recomputes them inside every
     fused use (the outcome has six).
     """
-    occupant = jax.vmap(functools.partial(_start, tables))(failed)
     leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
-    state = (occupant, jnp.zeros((failed.shape[0], 3), jnp.int32), leaf_levels(occupant))
+    state = (jax.vmap(functools.partial(_start, tables))(failed),
+             jnp.zeros((failed.shape[0], 3), jnp.int32))
     for level in range(2, tables.levels + 1):
         def run(state, level=level):
-            grids, moves, _ = state
+            grids, moves = state[:2]
             grids, counts = jax.vmap(lambda g: _level(tables, g, level, False))(grids)
             return grids, moves + jnp.stack(counts, axis=-1), leaf_levels(grids)
 
-        pending = jax.vmap(functools.partial(_uncovered, tables, level))(state[0]).any()
-        state = jax.lax.cond(pending, run, lambda state: state, state)
+        if level == 2:
+            # Before recovery a leaf is uncovered exactly where its UAV failed. The starting
+            # grids then have one use, this conditional, and are built once.
+            pending = failed.any()
+            skip = lambda state: state + (leaf_levels(state[0]),)  # noqa: E731
+        else:
+            pending = jax.vmap(functools.partial(_uncovered, tables, level))(state[0]).any()
+            skip = lambda state: state  # noqa: E731
+        state = jax.lax.cond(pending, run, skip, state)
+    if len(state) == 2:  # a single level
+        state += (leaf_levels(state[0]),)
     return jax.vmap(functools.partial(_finish, tables))(failed, *state)
 
 
