@@ -521,13 +521,19 @@ def _recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
     fused use (the outcome has six).
     """
     leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
-    state = (jax.vmap(functools.partial(_start, tables))(failed),
-             jnp.zeros((failed.shape[0], 3), jnp.int32))
-    for level in range(2, tables.levels + 1):
-        def run(state, level=level):
+
+    def from_level(level, state):
+        """Levels ``level..L`` of ``state`` (grids, moves[, leaf levels]), each run only if a
+        leaf is still uncovered: a level that has nothing to do leaves the state as it is,
+        so the levels above it have nothing to do either."""
+        if level > tables.levels:
+            return state if len(state) == 3 else state + (leaf_levels(state[0]),)
+
+        def run(state):
             grids, moves = state[:2]
             grids, counts = jax.vmap(lambda g: _level(tables, g, level, False))(grids)
-            return grids, moves + jnp.stack(counts, axis=-1), leaf_levels(grids)
+            return from_level(level + 1, (grids, moves + jnp.stack(counts, axis=-1),
+                                          leaf_levels(grids)))
 
         if level == 2:
             # Before recovery a leaf is uncovered exactly where its UAV failed. The starting
@@ -537,10 +543,11 @@ def _recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
         else:
             pending = jax.vmap(functools.partial(_uncovered, tables, level))(state[0]).any()
             skip = lambda state: state  # noqa: E731
-        state = jax.lax.cond(pending, run, skip, state)
-    if len(state) == 2:  # a single level
-        state += (leaf_levels(state[0]),)
-    return jax.vmap(functools.partial(_finish, tables))(failed, *state)
+        return jax.lax.cond(pending, run, skip, state)
+
+    state = (jax.vmap(functools.partial(_start, tables))(failed),
+             jnp.zeros((failed.shape[0], 3), jnp.int32))
+    return jax.vmap(functools.partial(_finish, tables))(failed, *from_level(2, state))
 
 
 def _start(tables: Tables, failed: jax.Array) -> list:
