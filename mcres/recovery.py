@@ -316,7 +316,8 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
         records = (none, jnp.full((cells,), -1, jnp.int32), none)
     else:
         records = (jnp.int32(0), jnp.int32(0), jnp.int32(0))
-    carry = (occupant[:level], inside, orphan, jnp.int32(0)) + records
+    first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
+    carry = (occupant[:level], inside, orphan, first) + records
     grids, _, _, _, lent, lender, second = _lend_loop(level, record)(tables, carry)
     return list(grids) + occupant[level:], lent, lender, second
 
@@ -372,16 +373,15 @@ def _lend_step(tables: Tables, level: int, record: bool):
     dtype = tables.leaf_id.dtype
 
     def body(carry):
-        grids, inside, orphan, start, lent, lender, second = carry
-        # The next orphan and its lender's direction, as plain minima (XLA's CPU argmax, a
-        # reduction over value-index pairs, costs more).
-        s = jnp.where(orphan & (index >= start), index, cells).min()
-        active = s < cells
+        grids, inside, orphan, s, lent, lender, second = carry
+        active = s < cells  # s: this orphan's row-major index
         s = jnp.minimum(s, cells - 1)
         sj, si = s // cols, s % cols
         ni, nj = si + offsets[:, 0], sj + offsets[:, 1]
         ok = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
         ok &= inside[to_quad[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)]] >= 2
+        # The lender's direction as a plain minimum (XLA's CPU argmax, a reduction over
+        # value-index pairs, costs more).
         k = jnp.where(ok, jnp.arange(len(NEIGHBOUR_OFFSETS)), len(NEIGHBOUR_OFFSETS)).min()
         has = active & (k < len(NEIGHBOUR_OFFSETS))
         k = jnp.minimum(k, len(NEIGHBOUR_OFFSETS) - 1)
@@ -424,10 +424,12 @@ def _lend_step(tables: Tables, level: int, record: bool):
             second = second.at[s].set(jnp.where(need2, x2, second[s]))
         else:
             lent, second = lent + has, second + need2
-        return grids, inside, orphan, jnp.where(active, s + 1, cells), lent, lender, second
+        # The next orphan, found here rather than in the loop's test (one reduction a step).
+        after = jnp.where(orphan & (index > s), index, cells).min()
+        return grids, inside, orphan, jnp.where(active, after, cells), lent, lender, second
 
     def cond(carry):
-        return (carry[2] & (index >= carry[3])).any()
+        return carry[3] < cells
 
     return cond, body
 
