@@ -335,14 +335,21 @@ class Simulator:
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
+        return self._complete(self._launch(key, start, trials, index))
+
+    def _launch(self, key: jax.Array, start: int, trials: int, index: int):
+        """:meth:`chunk`'s engine call, dispatched and not waited for."""
         trial_index = jax.device_put(np.arange(start, start + self.chunk_size, dtype=np.int32),
                                      self.sharding)
         arrivals = self.classes.device(self._replicated, view=True) if self.classes else None
         key, limit = jax.device_put((key, np.int32(trials)), self._replicated)
-        rows, uncovered, high, timing = run_chunk(
-            self.tables, self.ftables, self.params[index], key, trial_index, limit,
-            self.movers, arrivals, fail=self.fail, mesh=self.mesh, batch=self.batch,
-            **self.timing)
+        return run_chunk(self.tables, self.ftables, self.params[index], key, trial_index, limit,
+                         self.movers, arrivals, fail=self.fail, mesh=self.mesh, batch=self.batch,
+                         **self.timing)
+
+    def _complete(self, launched):
+        """The rows of a launched chunk, with its transit times (which may wait for it)."""
+        rows, uncovered, high, timing = launched
         if timing is not None:
             times = self.transit_times(timing)
             rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,
@@ -372,18 +379,39 @@ class Simulator:
         acc = acc if acc is not None else Accumulator(tables.levels, tables.n)
         key = jax.random.key(seed)
         first = acc.trials if first is None else first
-        for start in range(first, trials, self.chunk_size):
-            t0 = time.perf_counter()
-            rows, uncovered, high = jax.device_get(self.chunk(key, start, trials, index))
-            if self.compile_s is None:
-                self.compile_s = time.perf_counter() - t0
+
+        def fold(start, out):
+            rows, uncovered, high = jax.device_get(self._complete(out))
             valid = min(self.chunk_size, trials - start)
             rows = {k: np.asarray(v)[:valid] for k, v in rows.items()}
             acc.add(rows, np.asarray(uncovered, np.int64), np.asarray(high, np.int64),
                     tables.total_weight)
             if progress is not None:
                 progress(valid)
+
+        # Each chunk is dispatched before the previous one is folded on the host, so the
+        # devices do not wait for the host's share (a quarter of UH's run time otherwise).
+        # A chunk dispatched before the previous one's missing arrival rows were built looks
+        # them up again when folded (a row does not depend on when it is built).
+        previous = None
+        for start in range(first, trials, self.chunk_size):
+            t0 = time.perf_counter()
+            out = self._launch(key, start, trials, index)
+            if self.compile_s is None:
+                self.compile_s = time.perf_counter() - t0 + _seconds_ready(out)
+            if previous is not None:
+                fold(*previous)
+            previous = start, out
+        if previous is not None:
+            fold(*previous)
         return acc
+
+
+def _seconds_ready(out) -> float:
+    """Seconds until ``out`` is computed."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(out)
+    return time.perf_counter() - t0
 
 
 def point_params(point) -> dict:
