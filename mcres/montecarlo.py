@@ -24,7 +24,7 @@ from .failures import FailureTables, build_failure_tables, sampler
 from .recovery import MAPPED_LANES, Tables, recover
 from .scenario import Planner
 from .transitions import (PHASE_SALT, ClassTables, build_mover_tables, chunk_times,
-                          distinct_first, mover_codes)
+                          codes_times, distinct_first, mover_codes)
 
 #: QoC and coverage histograms have this many bins on [0, 1) plus one for exactly 1, so
 #: quantiles are reported to 1e-4, rounded down.
@@ -170,11 +170,10 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     ran no faster than one.
 
     With ``movers`` (:class:`mcres.transitions.MoverTables`), also what the transit times
-    need: every mover's class code per level, the distinct codes first, their largest count
-    per level and each trial's failure phase (an index on the phase grid). With ``arrivals``
-    too (the fixed-shape view of :meth:`mcres.transitions.ClassTables.device`), also the
-    transit times from those tables (``"times"``; where one is ``missing``, tabulate and call
-    :func:`chunk_times` on the whole tables).
+    need: every mover's class code per level and each trial's failure phase (an index on the phase grid). With ``arrivals`` too (the
+    fixed-shape view of :meth:`mcres.transitions.ClassTables.device`), also the transit times
+    from those tables (``"times"``; where one is ``missing``, tabulate and call
+    :func:`mcres.transitions.codes_times` on the whole tables).
     """
     options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, speed=speed,
                    batch=batch)
@@ -185,8 +184,7 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     split = P("trials")
     timing = None
     if movers is not None:
-        timing = {"codes": split, "distinct": split, "multiplicity": split, "row": split,
-                  "count": P()}
+        timing = {"codes": split, "row": split}
         if arrivals is not None:
             timing["times"] = split
     local = jax.shard_map(partial(_chunk, axis="trials", **options), mesh=mesh,
@@ -236,14 +234,14 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
         if moved is None:
             return rows, counts, None
         codes, distinct, multiplicity, count = moved
-        count = tuple(c.max(initial=0) for c in count)
-        timing = {"codes": codes, "distinct": distinct, "multiplicity": multiplicity,
-                  "row": row, "count": count}
+        # Only the codes go out, for the host to tabulate what a chunk misses (the distinct
+        # codes and their counts as well cost a twentieth of a timed UH run in output writes).
+        timing = {"codes": codes, "row": row}
         if arrivals is not None:
             # In the same program: no second dispatch, no round trip of the codes.
             timing["times"] = chunk_times(
-                *arrivals, distinct, multiplicity, count, row, phase_grid=phase_grid,
-                random_phase=random_phase, speed=speed)
+                *arrivals, distinct, multiplicity, tuple(c.max(initial=0) for c in count), row,
+                phase_grid=phase_grid, random_phase=random_phase, speed=speed)
         return rows, counts, timing
 
     batches = lambda x: x.reshape((size // step, step) + x.shape[1:])  # noqa: E731
@@ -254,11 +252,7 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
     uncovered, high = (total(c.sum(axis=0))[tables.leaf_pos] for c in counts)
     if timing is None:
         return rows, uncovered, high, None
-    count = timing.pop("count")
-    most = (lambda x: x) if axis is None else partial(jax.lax.pmax, axis_name=axis)
-    timing = jax.tree.map(trials_first, timing)
-    timing["count"] = tuple(most(c.max()) for c in count)
-    return rows, uncovered, high, timing
+    return rows, uncovered, high, jax.tree.map(trials_first, timing)
 
 
 #: Trials per batch are chosen so that a batch's level-1 grids hold about this many positions:
@@ -359,12 +353,12 @@ class Simulator:
     def transit_times(self, timing: dict):
         """The chunk's recovery times and distances (the engine's, unless a class or row was
         missing from the tables: then tabulate what the chunk met and look them up again)."""
-        args = (timing["distinct"], timing["multiplicity"], timing["count"], timing["row"])
         times = timing["times"]
         if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
-            times = chunk_times(*self.classes.device(self._replicated), *args, **self.timing)
+            times = codes_times(*self.classes.device(self._replicated), timing["codes"],
+                                timing["row"], **self.timing)
         return times
 
     def run_point(self, index: int, trials: int, seed: int, progress=None,

@@ -506,6 +506,18 @@ def chunk_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
     return jax.vmap(one)(distinct, multiplicity, row_base)
 
 
+@partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed"))
+def codes_times(pool, index, lookup, codes: tuple, row_base, *, phase_grid: int,
+                random_phase: bool, speed: float) -> Times:
+    """:func:`chunk_times` from a chunk's mover class codes (per level, trials x cells)."""
+    per_level = [jax.vmap(partial(distinct_first, level=level))(c)
+                 for level, c in enumerate(codes, start=2)]
+    distinct, multiplicity, counts = (tuple(part) for part in zip(*per_level))
+    return chunk_times(pool, index, lookup, distinct, multiplicity,
+                       tuple(c.max(initial=0) for c in counts), row_base,
+                       phase_grid=phase_grid, random_phase=random_phase, speed=speed)
+
+
 # --- one scenario, described (mcres scenario) and the initial deployment -----------------
 
 
