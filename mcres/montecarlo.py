@@ -24,7 +24,7 @@ from .failures import FailureTables, build_failure_tables, sampler
 from .recovery import MAPPED_LANES, Tables, recover
 from .scenario import Planner
 from .transitions import (PHASE_SALT, ClassTables, build_mover_tables, chunk_times,
-                          codes_times, distinct_first, mover_codes)
+                          codes_times, distinct_first, level_codes)
 
 #: QoC and coverage histograms have this many bins on [0, 1) plus one for exactly 1, so
 #: quantiles are reported to 1e-4, rounded down.
@@ -212,17 +212,28 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
                                                    phase_grid))(keys)
              if random_phase else jnp.zeros(size, jnp.int32))
 
-    def trial(failed):
-        outcome, _ = recover(tables, failed, trace=False)
-        if movers is None:
-            return outcome, None
-        codes = mover_codes(movers, outcome.occupant)
-        distinct = tuple(distinct_first(c, level) for level, c in enumerate(codes, start=2))
-        return outcome, (codes, *(tuple(part) for part in zip(*distinct)))
+    def movers_of(out):
+        """Per level, the batch's mover codes and distinct codes; a level no trial of the
+        batch reaches skips the work (at 19 losses on UH, levels 3 and 4: a tenth of a timed
+        run)."""
+        parts = []
+        for k, level in enumerate(range(2, tables.levels + 1)):
+            def of_level(occupant, k=k, level=level):
+                codes = jax.vmap(partial(level_codes, movers, k))(occupant)
+                return (codes, *jax.vmap(partial(distinct_first, level=level))(codes))
+
+            occupant = out.occupant[k]
+            # No mover: codes and distinct codes -1, counts 0.
+            empty = tuple(jnp.full(part.shape, fill, part.dtype) for part, fill in
+                          zip(jax.eval_shape(of_level, occupant), (-1, -1, 0, 0)))
+            parts.append(jax.lax.cond((occupant >= 0).any(), of_level, lambda _, e=empty: e,
+                                      occupant))
+        return tuple(tuple(part) for part in zip(*parts))
 
     def one_batch(args):
         index, failed, row = args
-        out, moved = jax.vmap(trial)(failed)
+        out = jax.vmap(lambda f: recover(tables, f, trace=False)[0])(failed)
+        moved = None if movers is None else movers_of(out)
         valid = (index < trials)[:, None]
         leaf_level = out.leaf_level.reshape(step, -1)  # (step, level-1 grid positions)
         # Count over the trials first; the leaves are picked out once, at the end.

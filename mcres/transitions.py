@@ -278,15 +278,13 @@ def build_mover_tables(packing, tables) -> MoverTables:
                        jnp.asarray((2 * leaves[:, 1] + 1).astype(np.int32)), packing.levels)
 
 
-def mover_codes(mt: MoverTables, occupant: tuple) -> tuple:
-    """Per level ``l >= 2``: the class code of the UAV over each cell, -1 where none (one trial)."""
-    codes = []
-    for k, level in enumerate(range(2, mt.levels + 1)):
-        uav = occupant[k].ravel()[mt.pos[k]].astype(jnp.int32)
-        safe = jnp.maximum(uav, 0)
-        q, cx, cy = quarter_turn(mt.cx[k] - mt.leaf_x[safe], mt.cy[k] - mt.leaf_y[safe])
-        codes.append(jnp.where(uav >= 0, encode(level, q, cx, cy), -1))
-    return tuple(codes)
+def level_codes(mt: MoverTables, k: int, occupant: jax.Array) -> jax.Array:
+    """Level ``k + 2``: the class code of the UAV over each cell, -1 where none (one trial,
+    from that level's occupant grid)."""
+    uav = occupant.ravel()[mt.pos[k]].astype(jnp.int32)
+    safe = jnp.maximum(uav, 0)
+    q, cx, cy = quarter_turn(mt.cx[k] - mt.leaf_x[safe], mt.cy[k] - mt.leaf_y[safe])
+    return jnp.where(uav >= 0, encode(k + 2, q, cx, cy), -1)
 
 
 def offset_width(level: int) -> int:
