@@ -9,8 +9,9 @@ The arrays are quadtree-major: a level-``lv`` array has shape ``(4,) * (L+1-lv) 
 axis 0 being a cell's position among its parent's four children (``2 * (j & 1) + (i & 1)``),
 axis 1 the parent's position among its parent's children, and so on up to the root squares
 ``(Ry, Rx)``. Going up a level is a reduction over axis 0 and going down a broadcast along a
-new axis 0, both over contiguous memory, which XLA vectorises well. Row-major grids (the
-SPEC's cell order) appear only where order matters: the lending loop and the trace.
+new axis 0, both over contiguous memory, which XLA vectorises well. Row-major order (the
+SPEC's cell order) appears only where order matters: the lending loop (through a table of each
+cell's row-major index) and the trace.
 
 Rule C needs exact distance comparisons: every centre lies on the lattice of half leaf sides,
 so squared distances are integers, precomputed on the host into rank tables per relative slot.
