@@ -170,9 +170,10 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     ran no faster than one.
 
     With ``movers`` (:class:`mcres.transitions.MoverTables`), also what the transit times
-    need: every mover's class code per level and each trial's failure phase (an index on the phase grid). With ``arrivals`` too (the
-    fixed-shape view of :meth:`mcres.transitions.ClassTables.device`), also the transit times
-    from those tables (``"times"``; where one is ``missing``, tabulate and call
+    need: every mover's class code per level and each trial's failure phase (an index on the
+    phase grid). With ``arrivals`` too (the fixed-shape view of
+    :meth:`mcres.transitions.ClassTables.device`), also the transit times from those tables
+    (``"times"``; where one is ``missing``, tabulate and call
     :func:`mcres.transitions.codes_times` on the whole tables).
     """
     options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, speed=speed,
