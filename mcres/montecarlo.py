@@ -251,9 +251,9 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
         timing = {"codes": codes, "row": row}
         if arrivals is not None:
             # In the same program: no second dispatch, no round trip of the codes.
-            timing["times"] = chunk_times(
-                *arrivals, distinct, multiplicity, tuple(c.max(initial=0) for c in count), row,
-                phase_grid=phase_grid, random_phase=random_phase, speed=speed)
+            timing["times"] = chunk_times(*arrivals, distinct, multiplicity, count, row,
+                                          phase_grid=phase_grid, random_phase=random_phase,
+                                          speed=speed)
         return rows, counts, timing
 
     batches = lambda x: x.reshape((size // step, step) + x.shape[1:])  # noqa: E731
@@ -404,20 +404,14 @@ class Simulator:
             t0 = time.perf_counter()
             out = self._launch(key, start, trials, index)
             if self.compile_s is None:
-                self.compile_s = time.perf_counter() - t0 + _seconds_ready(out)
+                jax.block_until_ready(out)
+                self.compile_s = time.perf_counter() - t0
             if previous is not None:
                 fold(*previous)
             previous = start, out
         if previous is not None:
             fold(*previous)
         return acc
-
-
-def _seconds_ready(out) -> float:
-    """Seconds until ``out`` is computed."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(out)
-    return time.perf_counter() - t0
 
 
 def point_params(point) -> dict:

@@ -497,9 +497,12 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
 @partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed"))
 def chunk_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, counts: tuple,
                 row_base, *, phase_grid: int, random_phase: bool, speed: float) -> Times:
-    """:func:`trial_times` over a chunk (``counts`` are shared by its trials)."""
+    """:func:`trial_times` over a chunk; ``counts[k]``: each trial's number of distinct codes
+    at level ``k + 2``, whose largest bounds every trial's loop."""
+    bounds = tuple(c.max(initial=0) for c in counts)
+
     def one(dist, many, base):
-        return trial_times(pool, index, lookup, dist, many, counts, base, phase_grid=phase_grid,
+        return trial_times(pool, index, lookup, dist, many, bounds, base, phase_grid=phase_grid,
                            random_phase=random_phase, speed=speed)
     return jax.vmap(one)(distinct, multiplicity, row_base)
 
@@ -511,8 +514,7 @@ def codes_times(pool, index, lookup, codes: tuple, row_base, *, phase_grid: int,
     per_level = [jax.vmap(partial(distinct_first, level=level))(c)
                  for level, c in enumerate(codes, start=2)]
     distinct, multiplicity, counts = (tuple(part) for part in zip(*per_level))
-    return chunk_times(pool, index, lookup, distinct, multiplicity,
-                       tuple(c.max(initial=0) for c in counts), row_base,
+    return chunk_times(pool, index, lookup, distinct, multiplicity, counts, row_base,
                        phase_grid=phase_grid, random_phase=random_phase, speed=speed)
 
 
