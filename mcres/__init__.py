@@ -4,30 +4,57 @@ The Python API, for notebooks::
 
     import mcres
     config = mcres.load_config("configs/uh.yaml")
+    model = mcres.Model(config)                    # packing and engine tables, built once
     packing = mcres.plan(config)                   # the square packing (host, shapely)
-    frame = mcres.simulate(config, trials=10_000).frame()   # one row per point
-    result = mcres.scenario(config, failed=[3, 17, 42])     # one scenario through the rules
+    result = mcres.simulate(model, trials=10_000)  # every point of the config
+    result.frame()                                 # pandas: one row per point
+    mcres.scenario(model, failed=[3, 17, 42]).moves        # one scenario through the rules
+    mcres.check(config).outcome                    # the config's expect: list, judged
+    mcres.write_report("reports/uh")               # report.html and report.pdf of a run folder
+
+The pipeline, one package per step: :mod:`mcres.config` -> :mod:`mcres.geometry` (packing,
+Dubins paths) -> :mod:`mcres.engine` (tables, failures, rules, the chunk program) ->
+:mod:`mcres.transits` (arrival times) -> :mod:`mcres.sim` (model, simulator, accumulators,
+statistics) -> :mod:`mcres.outputs` (run folder, report, figures, gate); the plain oracle is
+:mod:`mcres.reference`. The names below are imported on first use, so ``import mcres`` (and
+``mcres --help``) does not start JAX.
 """
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-from .config import Config, ConfigError, load_config, parse_config  # noqa: E402
-from .packing import Packing, build_packing  # noqa: E402
-from .run import RunResult, simulate, write_run  # noqa: E402
-from .scenario import Planner, Scenario  # noqa: E402
+#: Public name -> the module that defines it.
+_API = {
+    "load_config": "mcres.config.loading",
+    "parse_config": "mcres.config.loading",
+    "Config": "mcres.config.schema",
+    "ConfigError": "mcres.config.errors",
+    "Model": "mcres.sim.model",
+    "Packing": "mcres.geometry.packing",
+    "Scenario": "mcres.sim.scenario",
+    "RunResult": "mcres.sim.simulate",
+    "CheckResult": "mcres.outputs.gate",
+    "plan": "mcres.api",
+    "simulate": "mcres.api",
+    "scenario": "mcres.api",
+    "check": "mcres.api",
+    "write_report": "mcres.api",
+    "write_run": "mcres.api",
+}
+
+__all__ = sorted(_API)
 
 
-def plan(config: Config) -> Packing:
-    """The level-homogeneous square packing of ``config``'s area (SPEC 1)."""
-    return build_packing(config)
+def __getattr__(name: str):
+    if name not in _API:
+        raise AttributeError(f"module 'mcres' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_API[name]), name)
+    globals()[name] = value
+    return value
 
 
-def scenario(config: Config, failed) -> Scenario:
-    """One failure scenario (UAV ids) through the recovery rules (SPEC 3)."""
-    return Planner(config).scenario(failed)
-
-
-__all__ = [
-    "Config", "ConfigError", "Packing", "Planner", "RunResult", "Scenario",
-    "load_config", "parse_config", "plan", "scenario", "simulate", "write_run",
-]
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))

@@ -1,143 +1,28 @@
-"""``mcres bench``: engine throughput against the reference, a scaling table, Dubins speed.
-
-Timings are medians of repeated runs after a warm-up pass that compiles and builds the
-arrival rows its trials need; with transit times, the repeats alternate with the same trials
-run without them. Memory is the process's peak resident set size so far (``ru_maxrss``), so a
-flat column means the trial count does not grow memory.
-"""
+"""What ``mcres bench`` prints (its arguments are in :mod:`mcres.cli`, the measuring in
+:mod:`mcres.sim.benchmark`)."""
 
 from __future__ import annotations
 
 import json
-import os
-import resource
-import statistics
-import time
-from pathlib import Path
-
-import jax
-import jax.numpy as jnp
-import numpy as np
-import pandas as pd
-
-from . import reference
-from .config import Config
-from .montecarlo import Simulator, sample_failures
-from .scenario import Planner
 
 
-def _peak_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
+def print_result(result: dict, paths: list) -> None:
+    """The bench's lines for people, the files it wrote, and last its figures as one JSON line."""
+    line = result["line"]
+    reference = (f"{line['reference_trials_per_s']:,.1f} trials/s" if line["reference_trials_per_s"]
+                 else "skipped")
+    rules = (f" ({line['rules_only_trials_per_s']:,.0f} without transit times)"
+             if "rules_only_trials_per_s" in line else "")
+    print(f"engine: {line['engine_trials_per_s']:,.0f} trials/s{rules} (median of "
+          f"{line['repeats']} x {line['trials']:,} trials after a warm-up pass, chunk "
+          f"{line['chunk_size']}); reference: {reference}; compile {line['compile_s']:.2f} s, "
+          f"warm-up pass {line['first_pass_s']:.2f} s")
+    if result["scaling"]:
+        import pandas as pd
 
-
-def _seconds(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
-
-
-def _median_seconds(fn, repeats: int) -> float:
-    return statistics.median(_seconds(fn) for _ in range(repeats))
-
-
-def dubins_seconds(pairs: int = 1_000_000, repeats: int = 3) -> float:
-    """Median seconds of one jitted call of ``path_length`` on ``pairs`` random pose pairs."""
-    from .dubins import path_length
-
-    rng = np.random.default_rng(0)
-    q0 = jnp.asarray(rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (pairs, 3)), jnp.float32)
-    q1 = jnp.asarray(rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (pairs, 3)), jnp.float32)
-    fn = jax.jit(path_length)
-    jax.block_until_ready(fn(q0, q1, 70.0))
-    return _median_seconds(lambda: jax.block_until_ready(fn(q0, q1, 70.0)), repeats)
-
-
-def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None = None,
-          reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
-          devices: list | None = None) -> dict:
-    """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
-    config = config.with_run(trials=trials)  # the chunk a run of this many trials gets
-    planner = Planner(config)
-    simulator = Simulator(planner, chunk_size=chunk_size, devices=devices)
-    seed = config.run.seed
-    key = jax.random.key(seed)
-    t0 = time.perf_counter()
-    jax.block_until_ready(simulator.chunk(key, 0, trials))
-    compile_s = time.perf_counter() - t0
-    # Warm-up: one whole pass, so the arrival rows its trials need are built (once per
-    # config, like the compile) before anything is timed.
-    first_pass_s = _seconds(lambda: simulator.run_point(0, trials, seed))
-    runs = {"engine": lambda: simulator.run_point(0, trials, seed)}
-    transit = {}
-    if simulator.classes is not None:
-        # The same trials without transit times: what the transitions cost.
-        rules_config = config.model_copy(update={
-            "transitions": config.transitions.model_copy(update={"enabled": False})})
-        rules = Simulator(Planner(rules_config), chunk_size=chunk_size, devices=devices)
-        rules.run_point(0, trials, seed)
-        runs["rules"] = lambda: rules.run_point(0, trials, seed)
-    # Interleaved repeats: a machine whose speed drifts affects both alike.
-    seconds = {name: [] for name in runs}
-    for _ in range(repeats):
-        for name, run in runs.items():
-            seconds[name].append(_seconds(run))
-    engine = trials / statistics.median(seconds["engine"])
-    if "rules" in runs:
-        transit = {"rules_only_trials_per_s": round(trials / statistics.median(seconds["rules"]), 1),
-                   "transit_classes": simulator.classes.count,
-                   "transit_rows": simulator.classes.rows_built,
-                   "transit_tables_s": round(simulator.classes.build_seconds, 3)}
-
-    ref = None
-    if reference_sample:
-        masks = sample_failures(simulator, range(reference_sample), seed)
-        t0 = time.perf_counter()
-        for mask in masks:
-            reference.recover(planner.packing, mask.nonzero()[0].tolist())
-        ref = len(masks) / (time.perf_counter() - t0)
-
-    rows = []
-    for count in scaling:
-        seconds = _median_seconds(lambda n=count: simulator.run_point(0, n, seed),
-                                  1 if count > trials else repeats)
-        rows.append({"leaves": planner.packing.n_leaves, "trials": count, "seconds": round(seconds, 3),
-                     "trials_per_s": round(count / seconds, 1),
-                     "leaf_trials_per_s": round(count * planner.packing.n_leaves / seconds),
-                     "peak_rss_mb": round(_peak_mb(), 1)})
-    line = {
-        "engine_trials_per_s": round(engine, 1),
-        "reference_trials_per_s": float(f"{ref:.4g}") if ref else None,
-        "speedup": round(engine / ref, 1) if ref else None,
-        "compile_s": round(compile_s, 3),
-        "first_pass_s": round(first_pass_s, 3),
-        **transit,
-        "leaves": planner.packing.n_leaves,
-        "trials": trials,
-        "repeats": repeats,
-        "chunk_size": simulator.chunk_size,
-        "leaf_trials_per_s": round(engine * planner.packing.n_leaves),
-        "peak_rss_mb": round(_peak_mb(), 1),
-        "backend": jax.default_backend(),
-        "devices": len(devices) if devices else 1,
-        "cpus": os.cpu_count(),
-    }
-    if dubins_pairs:
-        seconds = dubins_seconds(dubins_pairs)
-        line["dubins_pairs"] = dubins_pairs
-        line["dubins_s"] = round(seconds, 4)
-        line["dubins_pairs_per_s"] = round(dubins_pairs / seconds)
-    return {"line": line, "scaling": rows}
-
-
-def write_bench(result: dict, name: str, folder: Path = Path("reports/bench")) -> list[Path]:
-    """``<name>.json`` (the line and the rows) and ``<name>_scaling.csv``, written atomically."""
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for path, text in [(folder / f"{name}.json", json.dumps(result, indent=2) + "\n"),
-                       (folder / f"{name}_scaling.csv",
-                        pd.DataFrame(result["scaling"]).to_csv(index=False))]:
-        partial = path.with_name(path.name + f".partial-{os.getpid()}")
-        partial.write_text(text)
-        os.replace(partial, path)
-        paths.append(path)
-    return paths
+        print(pd.DataFrame(result["scaling"]).to_string(index=False))
+    if "dubins_s" in line:
+        print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
+    for path in paths:
+        print(f"wrote {path}")
+    print(json.dumps(line))

@@ -1,4 +1,8 @@
-"""The ``mcres`` command line (SPEC 7). Bad input exits 2 with a message, never a traceback."""
+"""The ``mcres`` command line (SPEC 7): arguments in, tables and files out.
+
+Bad input exits 2 with a message, never a traceback. Nothing heavy (JAX, scipy, matplotlib)
+is imported before the arguments and the config are checked.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ import os
 import sys
 from pathlib import Path
 
+from .bench import print_result
 from .config import ConfigError, load_config
 
 
@@ -53,9 +58,6 @@ def _phase(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be finite, got {text}")
     return value
-
-
-# --- commands ----------------------------------------------------------------------------
 
 
 def _start_processes(args) -> bool:
@@ -117,10 +119,14 @@ def _devices(text: str | None):
 
 
 def cmd_run(args) -> int:
-    from .run import checkpoint_path, simulate, write_run
-
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
+    if args.coordinator is None:
+        _use_every_core()
+    from .outputs.runs import write_run
+    from .sim.checkpoint import checkpoint_path
+    from .sim.simulate import simulate
+
     writer = _start_processes(args)
     out = Path(args.out) if args.out else Path("reports") / config.name
     checkpoint = checkpoint_path(out) if args.num_processes is None else None
@@ -164,22 +170,11 @@ def _print_table(result) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .packing import build_packing
+    from .geometry.packing import build_packing
 
     packing = build_packing(load_config(args.config))
     if args.json:
-        centers = packing.centers(1)
-        doc = {
-            "leaves": [
-                {"id": u, "i": int(i), "j": int(j), "center": [float(x), float(y)],
-                 "side": packing.leaf_side, "weight": float(w)}
-                for u, ((i, j), (x, y), w) in enumerate(zip(packing.cells[0], centers, packing.weights))
-            ],
-            "cells": {str(level): count for level, count in packing.counts().items()},
-            "origin": [packing.origin, packing.origin],
-            "leaf_side": packing.leaf_side,
-        }
-        print(json.dumps(doc))
+        print(json.dumps(packing.document()))
     else:
         counts = ", ".join(f"level {l}: {c}" for l, c in packing.counts().items())
         print(f"{packing.n_leaves} UAVs; leaf side {packing.leaf_side:g} m; "
@@ -187,58 +182,12 @@ def cmd_plan(args) -> int:
     return 0
 
 
-def scenario_document(planner, result) -> dict:
-    """The JSON of ``mcres scenario`` (issue 2's contract)."""
-    packing, vehicle = planner.packing, planner.config.vehicle
-
-    def center(level, cell):
-        side = packing.side(level)
-        return [packing.origin + (cell[0] + 0.5) * side, packing.origin + (cell[1] + 0.5) * side]
-
-    leaves = packing.cells[0]
-    uavs = []
-    for u in range(packing.n_leaves):
-        failed = result.level[u] == 0
-        level = 1 if failed else result.level[u]
-        cell = tuple(int(v) for v in leaves[u]) if failed else result.cell[u]
-        uavs.append({
-            "id": u, "status": "failed" if failed else "active", "level": level,
-            "center": center(level, cell),
-            "loiter_radius": vehicle.min_loiter_radius * 2 ** (level - 1),
-            "altitude": vehicle.base_altitude * 2 ** (level - 1),
-        })
-    moves = [{
-        "uav": m.uav, "kind": m.kind, "from_level": m.from_level, "to_level": m.to_level,
-        "from_center": center(m.from_level, m.from_cell), "to_center": center(m.to_level, m.to_cell),
-    } for m in result.moves]
-    doc = {
-        "failed": result.failed, "success": result.success, "qoc": result.qoc,
-        "coverage": result.coverage,
-        "levels": {str(l): c for l, c in result.levels.items()},
-        "uavs": uavs, "moves": moves, "uncovered": result.uncovered,
-    }
-    flights = result.flights
-    if flights is not None:
-        # A UAV moved more than once flies once, from its level-1 circle to its final one: the
-        # path goes with its last move, and its earlier moves carry none.
-        by_uav = {f.uav: f for f in flights.flights}
-        last = {m["uav"]: k for k, m in enumerate(moves)}
-        for k, m in enumerate(moves):
-            f = by_uav.get(m["uav"]) if last[m["uav"]] == k else None
-            m["path"] = None if f is None else {
-                "word": f.word, "length": f.length, "min_length": f.min_length,
-                "transit_time": f.arrival, "break_off": list(f.break_off),
-                "join_in": list(f.join_in), "case": f.case}
-        doc.update({"failure_phase": flights.failure_phase,
-                    "phase_reference": {str(l): p for l, p in flights.phases.items()},
-                    "recovery_time": flights.recovery_time, "distance": flights.distance})
-    return doc
-
-
 def cmd_scenario(args) -> int:
-    from .scenario import Planner
+    config = load_config(args.config)
+    from .sim.model import Model
+    from .sim.scenario import scenario_document, scenarios
 
-    planner = Planner(load_config(args.config))
+    model = Model(config)
     if args.fail_file:
         path = Path(args.fail_file)
         try:
@@ -248,7 +197,8 @@ def cmd_scenario(args) -> int:
         sets = [_ids(line, f"--fail-file line {k}") for k, line in enumerate(lines, 1) if line.strip()]
     else:
         sets = [_ids(args.fail or "", "--fail")]
-    docs = [scenario_document(planner, result) for result in planner.scenarios(sets, args.phase, flights=True)]
+    docs = [scenario_document(model, result)
+            for result in scenarios(model, sets, args.phase, flights=True)]
     if args.json:
         print(json.dumps(docs if args.fail_file else docs[0]))
     else:
@@ -261,7 +211,7 @@ def cmd_scenario(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .report import write_report
+    from .outputs.report import write_report
 
     run_dir = Path(args.run_dir)
     if not (run_dir / "summary.json").is_file() or not (run_dir / "accumulators.npz").is_file():
@@ -273,9 +223,9 @@ def cmd_report(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .check import check, check_writable, format_table, write_junit
-
     config = load_config(args.config)
+    from .outputs.gate import check, check_writable, format_table, write_junit
+
     if args.junit:
         check_writable(args.junit)
     result = check(config, trials=args.trials, seed=args.seed,
@@ -287,38 +237,6 @@ def cmd_check(args) -> int:
     else:
         print(format_table(result))
     return result.exit_code
-
-
-def cmd_bench(args) -> int:
-    from .bench import bench, write_bench
-
-    config = load_config(args.config)
-    scaling = tuple(_ids(args.scaling, "--scaling")) if args.scaling else ()
-    if any(t < 1 for t in scaling):
-        raise ConfigError("--scaling", "trial counts must be at least 1")
-    result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
-                   scaling, args.dubins_pairs, _devices(args.devices))
-    line = result["line"]
-    reference = (f"{line['reference_trials_per_s']:,.1f} trials/s" if line["reference_trials_per_s"]
-                 else "skipped")
-    rules = (f" ({line['rules_only_trials_per_s']:,.0f} without transit times)"
-             if "rules_only_trials_per_s" in line else "")
-    print(f"engine: {line['engine_trials_per_s']:,.0f} trials/s{rules} (median of {args.repeats} x "
-          f"{args.trials:,} trials after a warm-up pass, chunk {line['chunk_size']}); reference: "
-          f"{reference}; compile {line['compile_s']:.2f} s, warm-up pass {line['first_pass_s']:.2f} s")
-    if result["scaling"]:
-        import pandas as pd
-
-        print(pd.DataFrame(result["scaling"]).to_string(index=False))
-    if "dubins_s" in line:
-        print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
-    for path in write_bench(result, config.name):
-        print(f"wrote {path}")
-    print(json.dumps(line))
-    return 0
-
-
-# --- parser ------------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -393,10 +311,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cmd_bench(args) -> int:
+    config = load_config(args.config)
+    scaling = tuple(_ids(args.scaling, "--scaling")) if args.scaling else ()
+    if any(t < 1 for t in scaling):
+        raise ConfigError("--scaling", "trial counts must be at least 1")
+    _use_every_core()
+    from .sim.benchmark import bench, write_bench
+
+    result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
+                   scaling, args.dubins_pairs, _devices(args.devices))
+    print_result(result, write_bench(result, config.name))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "bench") and getattr(args, "coordinator", None) is None:
-        _use_every_core()
     try:
         return args.func(args)
     except ConfigError as err:

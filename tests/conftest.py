@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from mcres.config import load_config
-from mcres.scenario import Planner
+from mcres.sim.model import Model
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -21,10 +21,10 @@ def campus_config():
 
 
 @pytest.fixture(scope="session")
-def uh_planner(uh_config):
-    return Planner(uh_config)
+def uh_model(uh_config):
+    return Model(uh_config)
 
 
 @pytest.fixture(scope="session")
-def campus_planner(campus_config):
-    return Planner(campus_config)
+def campus_model(campus_config):
+    return Model(campus_config)

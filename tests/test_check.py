@@ -13,12 +13,23 @@ import numpy as np
 import pytest
 import yaml
 
-from mcres.check import (FAIL, INCONCLUSIVE, PASS, check, look_confidence,
-                         mean_bounds, proportion_bounds, quantile_bounds, schedule, verdict)
 from mcres.cli import main
 from mcres.config import ConfigError, Expectation, parse_config
-from mcres.montecarlo import Accumulator, Simulator
-from mcres.stats import proportion_ci
+from mcres.outputs.gate import (
+    FAIL,
+    INCONCLUSIVE,
+    PASS,
+    check,
+    look_confidence,
+    mean_bounds,
+    proportion_bounds,
+    quantile_bounds,
+    schedule,
+    verdict,
+)
+from mcres.sim.accumulator import Accumulator
+from mcres.sim.simulator import Simulator
+from mcres.sim.stats import proportion_ci
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 TRIALS = 256  # per look; every engine test uses this chunk size
@@ -78,9 +89,9 @@ def test_the_shipped_uh_gate_passes(uh_config):
     assert [v.verdict for v in result.verdicts] == [PASS] * len(uh_config.expect)
 
 
-def test_extending_trials_gives_the_totals_of_one_run(uh_planner):
-    simulator = Simulator(uh_planner, chunk_size=TRIALS)
-    stepwise = Accumulator(uh_planner.tables.levels, uh_planner.tables.n)
+def test_extending_trials_gives_the_totals_of_one_run(uh_model):
+    simulator = Simulator(uh_model, chunk_size=TRIALS)
+    stepwise = Accumulator(uh_model.tables.levels, uh_model.tables.n)
     for n in (100, 300, 2 * TRIALS):  # not on chunk boundaries
         simulator.run_point(5, n, seed=3, acc=stepwise)
     at_once = simulator.run_point(5, 2 * TRIALS, seed=3)

@@ -1,4 +1,4 @@
-"""Tests of mcres.dubins against independent truths.
+"""Tests of mcres.geometry.dubins and .airplane against independent truths.
 
 The 2-D reference below builds each word from its turning circles and their tangent lines
 (plain numpy, world frame), not from the normalised (d, alpha, beta) formulas the module uses.
@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mcres import dubins as db
+from mcres.geometry import airplane as air
+from mcres.geometry import dubins as db
 
 TWO_PI = 2.0 * math.pi
 N_PAIRS = 384  # random 2-D pose pairs (and the padded batch size of run_d2)
@@ -146,9 +147,9 @@ _path_length = jax.jit(db.path_length)
 
 @jax.jit
 def _airplane(q0, q1, r, gamma):
-    p = db.airplane_path(q0, q1, r, gamma)
-    pts = db.sample_airplane_path(q0, p, N_AIR_SAMPLES)
-    return p, pts, db.airplane_path_length(q0, q1, r, gamma)
+    p = air.airplane_path(q0, q1, r, gamma)
+    pts = air.sample_airplane_path(q0, p, N_AIR_SAMPLES)
+    return p, pts, air.airplane_path_length(q0, q1, r, gamma)
 
 
 @pytest.fixture(scope="module")
@@ -497,6 +498,6 @@ def test_airplane_edges_and_float32(airplane_batch):
     A, B = a[sl].reshape(2, 3, 8, 4), b[sl].reshape(2, 3, 8, 4)
     R, G = r[sl].reshape(2, 3, 8), gamma[sl].reshape(2, 3, 8)
     with x64():
-        vl = jax.jit(jax.vmap(jax.vmap(db.airplane_path_length)))(A, B, R, G)
+        vl = jax.jit(jax.vmap(jax.vmap(air.airplane_path_length)))(A, B, R, G)
     assert vl.shape == (2, 3, 8)
     np.testing.assert_allclose(np.asarray(vl).reshape(-1), np.asarray(apl)[sl], rtol=1e-12)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from mcres import reference
-from mcres.recovery import recover
+from mcres.engine.rules import recover
+from mcres.sim.scenario import scenarios as run_scenarios
 
 
 def random_scenarios(n: int, count: int, seed: int) -> list[list[int]]:
@@ -25,12 +26,12 @@ def random_scenarios(n: int, count: int, seed: int) -> list[list[int]]:
     return out
 
 
-@pytest.mark.parametrize("name", ["uh_planner", "campus_planner"])
+@pytest.mark.parametrize("name", ["uh_model", "campus_model"])
 def test_engine_matches_reference_on_random_scenarios(name, request):
-    planner = request.getfixturevalue(name)
-    scenarios = random_scenarios(planner.packing.n_leaves, 500, seed=7)
-    for failed, got in zip(scenarios, planner.scenarios(scenarios)):
-        want = reference.recover(planner.packing, failed)
+    model = request.getfixturevalue(name)
+    scenarios = random_scenarios(model.packing.n_leaves, 500, seed=7)
+    for failed, got in zip(scenarios, run_scenarios(model, scenarios)):
+        want = reference.recover(model.packing, failed)
         assert got.level == want.level, failed
         assert got.cell == want.cell, failed
         assert [(m.uav, m.kind, m.from_level, m.from_cell, m.to_level, m.to_cell) for m in got.moves] == [
@@ -43,12 +44,12 @@ def test_engine_matches_reference_on_random_scenarios(name, request):
         assert got.coverage == pytest.approx(want.coverage, abs=1e-6)
 
 
-def test_outcome_counts_agree_with_the_trace(uh_planner):
-    scenarios = random_scenarios(uh_planner.packing.n_leaves, 64, seed=3)
-    masks = jnp.asarray(np.stack([uh_planner.failed_mask(s) for s in scenarios]))
-    outcome, _ = jax.vmap(lambda m: recover(uh_planner.tables, m))(masks)
-    for t, described in enumerate(uh_planner.scenarios(scenarios)):
+def test_outcome_counts_agree_with_the_trace(uh_model):
+    scenarios = random_scenarios(uh_model.packing.n_leaves, 64, seed=3)
+    masks = jnp.asarray(np.stack([uh_model.failed_mask(s) for s in scenarios]))
+    outcome, _ = jax.vmap(lambda m: recover(uh_model.tables, m))(masks)
+    for t, described in enumerate(run_scenarios(uh_model, scenarios)):
         kinds = [m.kind for m in described.moves]
         assert list(outcome.moves[t]) == [kinds.count(k) for k in ("promote", "lend", "lender-promote")]
         assert int(outcome.n_failed[t]) == len(scenarios[t])
-        assert int(outcome.levels[t].sum()) == uh_planner.packing.n_leaves - len(scenarios[t])
+        assert int(outcome.levels[t].sum()) == uh_model.packing.n_leaves - len(scenarios[t])

@@ -6,25 +6,33 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from mcres.failures import build_failure_tables, cluster, cluster_points, iid, k_of_n
-from mcres.montecarlo import Simulator
-from mcres.run import simulate
-from mcres.scenario import Planner
+from mcres.engine.failures import (
+    BITSET_MAX_N,
+    build_failure_tables,
+    cluster,
+    cluster_points,
+    iid,
+    k_of_n,
+)
+from mcres.engine.strategy import Strategy
+from mcres.sim.model import Model
+from mcres.sim.simulate import simulate
+from mcres.sim.simulator import Simulator
 
 
 def keys(count, seed=0):
     return jax.vmap(lambda t: jax.random.fold_in(jax.random.key(seed), t))(jnp.arange(count))
 
 
-def test_k_of_n_fails_exactly_k_distinct(uh_planner):
-    tables = build_failure_tables(uh_planner.packing)
+def test_k_of_n_fails_exactly_k_distinct(uh_model):
+    tables = build_failure_tables(uh_model.packing)
     for k in (0, 1, 19, 152, 153):
         masks = jax.vmap(lambda key: k_of_n(key, tables, {"k": jnp.int32(k)}))(keys(2000))
         assert (np.asarray(masks).sum(axis=1) == k).all()
 
 
-def test_k_of_n_is_uniform_over_uavs(uh_planner):
-    tables = build_failure_tables(uh_planner.packing)
+def test_k_of_n_is_uniform_over_uavs(uh_model):
+    tables = build_failure_tables(uh_model.packing)
     trials, k, n = 20_000, 19, tables.n
     masks = np.asarray(jax.vmap(lambda key: k_of_n(key, tables, {"k": jnp.int32(k)}))(keys(trials)))
     # each UAV fails with probability k/n; all n per-UAV counts inside a 99.9% Bonferroni band
@@ -33,8 +41,8 @@ def test_k_of_n_is_uniform_over_uavs(uh_planner):
     assert ((counts >= lo) & (counts <= hi)).all()
 
 
-def test_iid_mean_within_a_999_interval(uh_planner):
-    tables = build_failure_tables(uh_planner.packing)
+def test_iid_mean_within_a_999_interval(uh_model):
+    tables = build_failure_tables(uh_model.packing)
     trials, p = 4000, 0.13
     masks = np.asarray(jax.vmap(lambda key: iid(key, tables, {"p": jnp.float32(p)}))(keys(trials)))
     total = trials * tables.n
@@ -42,8 +50,8 @@ def test_iid_mean_within_a_999_interval(uh_planner):
     assert lo <= masks.sum() <= hi
 
 
-def test_cluster_fails_only_uavs_within_the_radius(uh_planner):
-    tables = build_failure_tables(uh_planner.packing)
+def test_cluster_fails_only_uavs_within_the_radius(uh_model):
+    tables = build_failure_tables(uh_model.packing)
     params = {"count": jnp.int32(2), "radius": jnp.float32(150.0), "p_inside": jnp.float32(1.0)}
     ks = keys(500, seed=3)
     masks = np.asarray(jax.vmap(lambda key: cluster(key, tables, params, 3))(ks))
@@ -57,12 +65,12 @@ def test_cluster_fails_only_uavs_within_the_radius(uh_planner):
     assert (masks | ~clearly_inside).all()  # p_inside = 1: everyone inside fails
 
 
-def test_cluster_centres_fall_inside_the_area(campus_planner):
+def test_cluster_centres_fall_inside_the_area(campus_model):
     import shapely
 
-    tables = build_failure_tables(campus_planner.packing)
-    pts = np.asarray(cluster_points(jax.random.key(0), tables, 2000)) + campus_planner.packing.origin
-    inside = shapely.contains_xy(campus_planner.packing.area.buffer(1e-3), pts[:, 0], pts[:, 1])
+    tables = build_failure_tables(campus_model.packing)
+    pts = np.asarray(cluster_points(jax.random.key(0), tables, 2000)) + campus_model.packing.origin
+    inside = shapely.contains_xy(campus_model.packing.area.buffer(1e-3), pts[:, 0], pts[:, 1])
     assert inside.all()
 
 
@@ -101,11 +109,10 @@ def test_chunk_size_does_not_change_integer_results(short_uh):
 
 def test_batches_inside_a_chunk_do_not_change_results(short_uh):
     # A chunk runs as a loop over batches; their size must not show in any total, times too.
-    planner = Planner(short_uh)
+    model = Model(short_uh)
     accs = []
     for batch in (None, 2):
-        simulator = Simulator(planner, chunk_size=512)
-        simulator.batch = batch
+        simulator = Simulator(model, chunk_size=512, strategy=Strategy(batch=batch))
         accs.append(simulator.run_point(1, 1000, seed=5))
     assert acc_totals(accs[0]) == acc_totals(accs[1])
     assert accs[0].time_ms > 0 and accs[0].moves[1] > 0  # timed, and lends happened
@@ -132,31 +139,27 @@ def test_summary_points_follow_the_contract(short_uh):
     assert "wall_s" in summary["provenance"]
 
 
-def test_k_above_the_fleet_is_refused(uh_config, uh_planner):
+def test_k_above_the_fleet_is_refused(uh_config, uh_model):
     from mcres.config import ConfigError, KOfN
 
     config = uh_config.model_copy(update={"failures": KOfN(model="k_of_n", k=154), "sweep": None})
-    uh_planner_copy = type(uh_planner)(config)
+    uh_planner_copy = type(uh_model)(config)
     with pytest.raises(ConfigError, match="failures.k"):
         Simulator(uh_planner_copy)
 
 
 def test_chunk_size_is_capped_by_the_memory_budget(uh_config):
-    from mcres.montecarlo import BYTES_PER_GRID_LEAF
-    from mcres.scenario import Planner
+    from mcres.engine.chunk import BYTES_PER_GRID_LEAF
+    from mcres.sim.model import Model
 
     config = uh_config.with_run(memory_mb=16, chunk_size=1 << 20, trials=10**6)
-    simulator = Simulator(Planner(config))
-    per_trial = BYTES_PER_GRID_LEAF * simulator.planner.tables.exists[0].size
+    simulator = Simulator(Model(config))
+    per_trial = BYTES_PER_GRID_LEAF * simulator.model.tables.exists[0].size
     assert simulator.chunk_size * per_trial <= 16 * 2**20 < 2 * simulator.chunk_size * per_trial
 
 
-def test_k_of_n_bitset_and_mask_paths_draw_the_same_sets(uh_planner, monkeypatch):
-    import mcres.failures as failures
-
-    tables = build_failure_tables(uh_planner.packing)
-    draw = lambda: np.asarray(jax.vmap(  # noqa: E731
-        lambda key: failures.k_of_n(key, tables, {"k": jnp.int32(40)}))(keys(500)))
-    bitset = draw()
-    monkeypatch.setattr(failures, "BITSET_MAX_N", 0)
-    assert (draw() == bitset).all()
+def test_k_of_n_bitset_and_mask_paths_draw_the_same_sets(uh_model):
+    tables = build_failure_tables(uh_model.packing)
+    draw = lambda limit: np.asarray(jax.vmap(  # noqa: E731
+        lambda key: k_of_n(key, tables, {"k": jnp.int32(40)}, bitset_max_n=limit))(keys(500)))
+    assert (draw(0) == draw(BITSET_MAX_N)).all()

@@ -5,7 +5,7 @@ import pytest
 import shapely
 
 from mcres.config import parse_config
-from mcres.packing import build_packing
+from mcres.geometry.packing import build_packing
 
 
 def with_packing(config, **fields):

@@ -25,10 +25,11 @@ from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon
 
 from mcres import reference
-from mcres.cli import scenario_document
 from mcres.config import ConfigError, parse_config
-from mcres.packing import build_packing
-from mcres.scenario import Planner
+from mcres.geometry.packing import build_packing
+from mcres.sim.model import Model
+from mcres.sim.scenario import scenario_document
+from mcres.sim.scenario import scenarios as run_scenarios
 
 SEED = 20240607
 MIN_LEAVES, MAX_LEAVES = 5, 400
@@ -143,9 +144,9 @@ def fleets(draw):
     return text, specs
 
 
-def failure_sets(planner: Planner, specs) -> list[list[int]]:
-    """Concrete failed sets for ``planner``'s fleet, from the drawn specs."""
-    packing = planner.packing
+def failure_sets(model: Model, specs) -> list[list[int]]:
+    """Concrete failed sets for ``model``'s fleet, from the drawn specs."""
+    packing = model.packing
     n = packing.n_leaves
     centres = packing.centers(1)
     out = [[], list(range(n))]
@@ -177,23 +178,23 @@ def failure_sets(planner: Planner, specs) -> list[list[int]]:
 
 # --- running the engine, once per example ----------------------------------------------------
 
-_planners: dict[str, Planner] = {}
+_planners: dict[str, Model] = {}
 _runs: dict = {}
 
 
-def planner_for(text: str) -> Planner:
+def planner_for(text: str) -> Model:
     if text not in _planners:
-        _planners[text] = Planner(parse_config(text))
+        _planners[text] = Model(parse_config(text))
     return _planners[text]
 
 
 def run(fleet):
-    """(planner, failed sets, engine Scenarios) for a drawn fleet, cached per example."""
+    """(model, failed sets, engine Scenarios) for a drawn fleet, cached per example."""
     if fleet not in _runs:
         text, specs = fleet
-        planner = planner_for(text)
-        sets = failure_sets(planner, specs)
-        _runs[fleet] = planner, sets, planner.scenarios(sets)
+        model = planner_for(text)
+        sets = failure_sets(model, specs)
+        _runs[fleet] = model, sets, run_scenarios(model, sets)
     return _runs[fleet]
 
 
@@ -212,9 +213,9 @@ def moves_of(result):
 
 @engine_property
 def test_engine_equals_the_reference_on_random_areas_and_failures(fleet):
-    planner, sets, results = run(fleet)
+    model, sets, results = run(fleet)
     for failed, got in zip(sets, results):
-        want = reference.recover(planner.packing, failed)
+        want = reference.recover(model.packing, failed)
         assert got.failed == want.failed
         assert got.level == want.level, failed
         assert [None if c is None else tuple(c) for c in got.cell] == [
@@ -229,44 +230,44 @@ def test_engine_equals_the_reference_on_random_areas_and_failures(fleet):
 
 @engine_property
 def test_success_means_the_active_loiter_disks_cover_the_area(fleet):
-    planner, sets, results = run(fleet)
-    packing = planner.packing
+    model, sets, results = run(fleet)
+    packing = model.packing
     area = packing.area
-    if planner.config.packing.keep == "vertex":  # the vertex rule may leave slivers out
+    if model.config.packing.keep == "vertex":  # the vertex rule may leave slivers out
         area = area.intersection(shapely.union_all(packing.leaf_boxes()))
     for failed, result in zip(sets, results):
         if not result.success:
             continue
-        document = scenario_document(planner, result)
+        document = scenario_document(model, result)
         disks = [Point(u["center"]).buffer(u["loiter_radius"], quad_segs=64)
                  for u in document["uavs"] if u["status"] == "active"]
         assert len(disks) == packing.n_leaves - len(failed)
         for u in document["uavs"]:  # the radius is r_l = 2^(l-1) r_min
             assert u["loiter_radius"] == pytest.approx(
-                planner.config.vehicle.min_loiter_radius * 2 ** (u["level"] - 1))
+                model.config.vehicle.min_loiter_radius * 2 ** (u["level"] - 1))
         missed = area.difference(shapely.union_all(disks)).area
         assert missed < 1e-3 * area.area, (failed, missed)
 
 
 @engine_property
 def test_qoc_and_coverage_are_fractions_and_success_is_full_coverage(fleet):
-    planner, sets, results = run(fleet)
-    L = planner.packing.levels
+    model, sets, results = run(fleet)
+    L = model.packing.levels
     for failed, result in zip(sets, results):
         assert 0.0 <= result.qoc <= result.coverage <= 1.0, failed
         # every covered leaf has quality at least that of level L
         assert result.qoc >= result.coverage * 2.0 ** (1 - L) - 1e-9, failed
         assert result.success == (result.coverage == 1.0) == (not result.uncovered), failed
     none, everyone = results[0], results[1]
-    assert none.success and none.moves == [] and none.qoc == 1.0 and none.levels[1] == planner.packing.n_leaves
+    assert none.success and none.moves == [] and none.qoc == 1.0 and none.levels[1] == model.packing.n_leaves
     assert not everyone.success and everyone.coverage == 0.0 and everyone.qoc == 0.0
-    assert everyone.uncovered == list(range(planner.packing.n_leaves))
+    assert everyone.uncovered == list(range(model.packing.n_leaves))
 
 
 @engine_property
 def test_uavs_per_level_sum_to_the_survivors(fleet):
-    planner, sets, results = run(fleet)
-    n, L = planner.packing.n_leaves, planner.packing.levels
+    model, sets, results = run(fleet)
+    n, L = model.packing.n_leaves, model.packing.levels
     for failed, result in zip(sets, results):
         assert sorted(result.levels) == list(range(1, L + 1))
         assert sum(result.levels.values()) == n - len(failed), failed
@@ -281,8 +282,8 @@ def _chebyshev(a, b) -> int:
 
 @engine_property
 def test_every_move_climbs_to_an_ancestor_or_a_neighbour_of_the_lender(fleet):
-    planner, sets, results = run(fleet)
-    packing = planner.packing
+    model, sets, results = run(fleet)
+    packing = model.packing
     cells = [{tuple(int(v) for v in ij) for ij in packing.cells[lv]} for lv in range(packing.levels)]
     for failed, result in zip(sets, results):
         previous = None

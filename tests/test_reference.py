@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mcres.config import load_config, parse_config
-from mcres.packing import build_packing
+from mcres.geometry.packing import build_packing
 from mcres.reference import recover
 
 MOVE_KINDS = {"promote", "lend", "lender-promote"}

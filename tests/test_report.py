@@ -25,9 +25,16 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from mcres import figures, report, transitions
-from mcres.report import VOLATILE_PROVENANCE, example_scenario, load_saved_run, write_report
-from mcres.run import simulate, write_run
+from mcres.outputs import figures
+from mcres.outputs.figures import paths as figure_paths
+from mcres.outputs.folder import load_saved_run
+from mcres.outputs.report import captions, tables, write_report
+from mcres.outputs.report import example as report_example
+from mcres.outputs.report.example import example_scenario
+from mcres.outputs.report.tables import VOLATILE_PROVENANCE
+from mcres.outputs.runs import write_run
+from mcres.sim.simulate import simulate
+from mcres.transits import flights as transitions
 
 BASE_FIGURE_IDS = ["fig-deployment", "fig-scenario", "fig-resilience", "fig-levels", "fig-qoc",
                    "fig-criticality", "fig-convergence"]
@@ -125,16 +132,16 @@ def html(run_dir) -> str:
 def uh_saved(run_dir):
     """The UH run as the report loads it, its example scenario and the example's flights."""
     run = load_saved_run(run_dir)
-    example = example_scenario(run.planner)
-    phase = transitions.trial_phase(run.planner.motion, run.config.run.seed, example.trial)
-    flights = transitions.scenario_flights(run.planner.motion, run.planner.packing,
+    example = example_scenario(run.model)
+    phase = transitions.trial_phase(run.model.motion, run.config.run.seed, example.trial)
+    flights = transitions.scenario_flights(run.model.motion, run.model.packing,
                                            example.scenario.level, example.scenario.cell, phase)
     return run, example, flights
 
 
 @pytest.fixture(scope="module")
 def uh_deployment(uh_saved):
-    return uh_saved[0].planner.deployment()
+    return uh_saved[0].model.deployment()
 
 
 @pytest.fixture(scope="module")
@@ -148,10 +155,10 @@ def campus_run(campus_config):
 @pytest.fixture(scope="module")
 def campus_flights(campus_run):
     """The campus example's flights, at the failure phase of its trial."""
-    planner = campus_run.planner
-    example = example_scenario(planner)
-    phase = transitions.trial_phase(planner.motion, campus_run.config.run.seed, example.trial)
-    return transitions.scenario_flights(planner.motion, planner.packing, example.scenario.level,
+    model = campus_run.model
+    example = example_scenario(model)
+    phase = transitions.trial_phase(model.motion, campus_run.config.run.seed, example.trial)
+    return transitions.scenario_flights(model.motion, model.packing, example.scenario.level,
                                         example.scenario.cell, phase)
 
 
@@ -285,7 +292,7 @@ def test_transit_table_and_flights_follow_the_example_trial(html, uh_saved):
         f"trial {example.trial}, φ0 = {phase:.4f} rad")
     assert rows["example: recovery time (latest arrival)"][0] == f"{flights.recovery_time:.2f} s"
     listed = _Document(html).rows["table-flights"][1:]
-    assert [int(r[0]) for r in listed] == [f.uav for f in flights.flights][:report.FLIGHT_ROWS]
+    assert [int(r[0]) for r in listed] == [f.uav for f in flights.flights][:tables.FLIGHT_ROWS]
     assert max(float(r[-1]) for r in listed) == pytest.approx(flights.recovery_time, abs=0.005)
     # Every listed flight flies at least its shortest path: v T >= D (to float32 round-off).
     assert all(float(r[5]) >= float(r[4]) - 0.1 for r in listed)
@@ -293,13 +300,13 @@ def test_transit_table_and_flights_follow_the_example_trial(html, uh_saved):
 
 def test_deployment_figure_is_left_out_above_the_fleet_limit(uh_saved, monkeypatch):
     run, example, _ = uh_saved
-    monkeypatch.setattr(report, "DEPLOYMENT_MAX_UAVS", run.planner.packing.n_leaves - 1)
-    transit = report.transits(run, example)
+    monkeypatch.setattr(report_example, "DEPLOYMENT_MAX_UAVS", run.model.packing.n_leaves - 1)
+    transit = report_example.transits(run, example)
     assert transit.deployment is None and transit.example.flights
-    ids = [spec.id for spec in report.figure_specs(run, example, transit)]
+    ids = [spec.id for spec in captions.figure_specs(run, example, transit)]
     assert "fig-deployment-paths" not in ids
     assert set(TRANSIT_FIGURE_IDS) - {"fig-deployment-paths"} <= set(ids)
-    table = report.transitions_table(run, transit)
+    table = tables.transitions_table(run, transit)
     assert "deployment paths are left out" in table.note
     assert dict(table.rows)["deployment: time to full deployment"].startswith("not computed")
 
@@ -408,10 +415,10 @@ def _drawn(fig) -> np.ndarray:
 
 def test_figure_functions_draw_the_campus_run(campus_run):
     """iid failures, a hole, 2 x 2 root squares, a sweep over p (not k)."""
-    packing, vehicle = campus_run.planner.packing, campus_run.config.vehicle
+    packing, vehicle = campus_run.model.packing, campus_run.config.vehicle
     summary = campus_run.summary()["points"]
     headline = campus_run.points[0]
-    example = example_scenario(campus_run.planner)
+    example = example_scenario(campus_run.model)
     assert example.scenario.failed  # p = 0.1 of 312 UAVs: some fail
     drawn = [
         figures.deployment_map(packing, vehicle),
@@ -429,7 +436,7 @@ def test_figure_functions_draw_the_campus_run(campus_run):
 def test_transit_figures_draw_the_campus_run(campus_run, campus_flights):
     """The SPEC 6 figures on another area: recovery-time panel in the sweep curves, the
     recovery-time distribution, the example's transitions and its latest mover."""
-    packing, motion = campus_run.planner.packing, campus_run.planner.motion
+    packing, motion = campus_run.model.packing, campus_run.model.motion
     summary = campus_run.summary()["points"]
     flights = campus_flights
     assert flights.flights
@@ -447,7 +454,7 @@ def test_flight_paths_run_from_break_off_to_join_in(campus_run, campus_flights):
     """The drawn paths are the flights' own: they start at break-off, end at join-in, and
     their pieces add up to the horizontal length of the shortest path."""
     flights = campus_flights
-    paths = figures.flight_paths(campus_run.planner.motion, flights.flights)
+    paths = figures.flight_paths(campus_run.model.motion, flights.flights)
     start = np.array([f.break_off for f in flights.flights])
     end = np.array([f.join_in for f in flights.flights])
     assert np.abs(paths.poses[:, 0, :3] - start[:, :3]).max() < 0.01
@@ -469,10 +476,10 @@ def test_big_fleets_draw_an_evenly_spaced_subset_of_paths():
 def test_deployment_figure_draws_the_subset_it_states(uh_saved, uh_deployment, monkeypatch):
     """With a limit below UH's 153 UAVs, the figure draws that many paths and says so."""
     run = uh_saved[0]
-    planner, deployment = run.planner, uh_deployment
-    assert len(deployment.flights) == planner.packing.n_leaves == 153
-    monkeypatch.setattr(figures, "MAX_PATHS", 50)
-    fig = figures.deployment_paths(planner.packing, planner.motion, deployment,
+    model, deployment = run.model, uh_deployment
+    assert len(deployment.flights) == model.packing.n_leaves == 153
+    monkeypatch.setattr(figure_paths, "MAX_PATHS", 50)
+    fig = figures.deployment_paths(model.packing, model.motion, deployment,
                                    transitions.default_base(run.config))
     ax = fig.axes[0]
     tracks = [c for c in ax.collections if isinstance(c, LineCollection)]
@@ -485,7 +492,7 @@ def test_deployment_figure_draws_the_subset_it_states(uh_saved, uh_deployment, m
 def test_figure_functions_handle_one_point_and_all_successes(campus_run):
     """p = 0: no failure, every trial a success, a QoC loss of exactly 0 (a point mass), a
     criticality map of zeros; and a 'sweep' of that one point."""
-    packing = campus_run.planner.packing
+    packing = campus_run.model.packing
     point = campus_run.points[1]
     assert point.params["p"] == 0.0 and point.acc.success == point.acc.trials
     one = campus_run.summary()["points"][1:2]

@@ -7,13 +7,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import mcres
 from mcres import reference
 from mcres.config import ConfigError, parse_config
-from mcres.dubins import airplane_path, airplane_path_length, sample_airplane_path
-from mcres.montecarlo import Simulator, sample_failures
-from mcres.scenario import Planner
-from mcres.transitions import (OVERSAMPLE, ClassTables, arrivals, break_off, decode, encode,
-                               quarter_turn)
+from mcres.engine.strategy import Strategy
+from mcres.geometry.airplane import (
+    airplane_path,
+    airplane_path_length,
+    sample_airplane_path,
+)
+from mcres.sim.model import Model
+from mcres.sim.simulator import Simulator, sample_failures
+from mcres.transits.classes import decode, encode, quarter_turn
+from mcres.transits.motion import OVERSAMPLE, arrivals, break_off
 
 GRID = 72  # a coarse phase grid keeps the reference quick; the rule is the same
 
@@ -33,8 +39,8 @@ def step_seconds(motion, level):
     return motion.radius[level - 1] * 2 * math.pi / (motion.phase_grid * OVERSAMPLE) / motion.speed
 
 
-def engine_rows(config, point, trials):
-    simulator = Simulator(Planner(config), chunk_size=64)
+def engine_rows(config, point, trials, strategy=None):
+    simulator = Simulator(Model(config), chunk_size=64, strategy=strategy)
     rows, _, _ = jax.device_get(simulator.chunk(jax.random.key(0), 0, trials, point))
     return simulator, {k: np.asarray(v)[:trials] for k, v in rows.items()}
 
@@ -42,7 +48,7 @@ def engine_rows(config, point, trials):
 @pytest.mark.parametrize("point, trials", [(0, 10), (9, 6), (14, 5)])  # k = 19, 50, 100
 def test_engine_times_equal_the_reference(uh_grid, point, trials):
     simulator, rows = engine_rows(uh_grid, point, trials)
-    packing, motion = simulator.planner.packing, simulator.classes.motion
+    packing, motion = simulator.model.packing, simulator.classes.motion
     masks = sample_failures(simulator, range(trials), 0, point)
     close = 0
     for t in range(trials):
@@ -64,7 +70,7 @@ def test_engine_times_equal_the_reference(uh_grid, point, trials):
 def test_a_fixed_failure_phase_gives_the_reference_at_that_phase(uh_grid):
     config = with_transitions(uh_grid, failure_phase=2.5)
     simulator, rows = engine_rows(config, 9, 6)
-    packing, motion = simulator.planner.packing, simulator.classes.motion
+    packing, motion = simulator.model.packing, simulator.classes.motion
     assert simulator.classes.rows == 4  # the fixed phase and its three quarter turns
     masks = sample_failures(simulator, range(6), 0, 9)
     for t in range(6):
@@ -74,12 +80,12 @@ def test_a_fixed_failure_phase_gives_the_reference_at_that_phase(uh_grid):
 
 
 @pytest.mark.parametrize("view", [(2, 4096), (64, 16)])  # too few classes; too few rows
-def test_times_past_the_engines_view_of_the_tables_are_the_same(uh_grid, monkeypatch, view):
+def test_times_past_the_engines_view_of_the_tables_are_the_same(uh_grid, view):
     # The Monte-Carlo program reads a fixed-shape view of the arrival tables; movers whose
     # class or row lies past it read as missing and are timed by a lookup in the whole tables.
     _, wide = engine_rows(uh_grid, 14, 64)  # k = 100: movers of many classes
-    monkeypatch.setattr(ClassTables, "VIEW", view)
-    simulator, _ = engine_rows(uh_grid, 14, 64)  # builds the rows these trials need
+    # builds the rows these trials need
+    simulator, _ = engine_rows(uh_grid, 14, 64, Strategy(arrival_view=view))
     assert simulator.classes.count > view[0] or simulator.classes.rows_built > view[1]
     rows, _, _ = jax.device_get(simulator.chunk(jax.random.key(0), 0, 64, 14))  # reads the view
     narrow = {k: np.asarray(v) for k, v in rows.items()}
@@ -103,11 +109,11 @@ def test_class_codes_round_trip_and_quarter_turns_are_rotations():
     assert (q2 == quarter_turn(dx, dy)[0]).all()
 
 
-def test_high_climbs_take_the_climb_time_whatever_the_phase(uh_planner):
+def test_high_climbs_take_the_climb_time_whatever_the_phase(uh_model):
     # A level-3 promotion climbs 160 m over a short ground track: the medium/high case, whose
     # length |dz| / sin(gamma) does not depend on the join pose, so the path fits exactly when
     # v T reaches it, for every psi and every failure phase.
-    motion = uh_planner.motion
+    motion = uh_model.motion
     phases = np.linspace(0, 2 * np.pi, 8, endpoint=False)
     T, length, _ = arrivals(motion, break_off(motion, phases), np.tile([[60.0, 20.0]], (8, 1)), 3)
     climb = (motion.altitude[2] - motion.altitude[0]) / math.sin(motion.climb)
@@ -115,9 +121,9 @@ def test_high_climbs_take_the_climb_time_whatever_the_phase(uh_planner):
     assert np.allclose(T, climb / motion.speed, rtol=1e-4)
 
 
-def test_arrivals_are_feasible_and_no_later_than_one_sample_after_the_earliest(uh_planner):
+def test_arrivals_are_feasible_and_no_later_than_one_sample_after_the_earliest(uh_model):
     # Brute force: walk the arrival time on a fine grid with exact lengths.
-    motion = uh_planner.motion
+    motion = uh_model.motion
     r, h, v = motion.radius[1], motion.altitude[1], motion.speed
     start = break_off(motion, 0.7)
     centre = np.array([40.0, 40.0 * 3])  # a lend's offset: the path length varies with psi
@@ -137,13 +143,13 @@ def test_arrivals_are_feasible_and_no_later_than_one_sample_after_the_earliest(u
         assert phase[0, m] == pytest.approx(psi + v * T[0, m] / r, abs=1e-5)
 
 
-def test_scenario_paths_end_on_the_destination_slot_at_the_arrival(uh_planner):
+def test_scenario_paths_end_on_the_destination_slot_at_the_arrival(uh_model):
     # The independent check of "in phase": fly the sampled path from the break-off pose and
     # land where the destination level's phase law puts the slot at time T.
-    scenario = uh_planner.scenario([3, 17, 42, 60, 61, 62, 63], phase=1.3)
+    scenario = mcres.scenario(uh_model, [3, 17, 42, 60, 61, 62, 63], phase=1.3)
     flights = scenario.flights
     assert flights.flights and flights.recovery_time == max(f.arrival for f in flights.flights)
-    motion, packing = uh_planner.motion, uh_planner.packing
+    motion, packing = uh_model.motion, uh_model.packing
     # Relative to each break-off point, where float32 is exact enough; one batched path call.
     origin = np.array([f.break_off[:2] for f in flights.flights])
     q0 = np.array([f.break_off for f in flights.flights]) - np.c_[origin, np.zeros((len(origin), 2))]
@@ -166,10 +172,10 @@ def test_scenario_paths_end_on_the_destination_slot_at_the_arrival(uh_planner):
         assert f.min_length <= f.length * (1 + 1e-5) + 1e-3
 
 
-def test_scenario_json_carries_a_path_on_each_movers_last_move(uh_planner):
-    from mcres.cli import scenario_document
+def test_scenario_json_carries_a_path_on_each_movers_last_move(uh_model):
+    from mcres.sim.scenario import scenario_document
 
-    doc = scenario_document(uh_planner, uh_planner.scenario([3, 17, 42], phase=0.0))
+    doc = scenario_document(uh_model, mcres.scenario(uh_model, [3, 17, 42], phase=0.0))
     assert doc["recovery_time"] > 0 and doc["distance"] > 0
     paths = [m["path"] for m in doc["moves"] if m["path"] is not None]
     assert len(paths) == len({m["uav"] for m in doc["moves"]})
@@ -180,9 +186,9 @@ def test_scenario_json_carries_a_path_on_each_movers_last_move(uh_planner):
         assert p["length"] == pytest.approx(20.0 * p["transit_time"])
 
 
-def test_deployment_reaches_every_circle_in_phase(campus_planner):
-    flights = campus_planner.deployment()
-    motion, packing = campus_planner.motion, campus_planner.packing
+def test_deployment_reaches_every_circle_in_phase(campus_model):
+    flights = campus_model.deployment()
+    motion, packing = campus_model.motion, campus_model.packing
     assert len(flights.flights) == packing.n_leaves
     base = np.asarray(flights.flights[0].break_off[:2])
     centres = packing.centers(1)
@@ -219,7 +225,7 @@ def test_bad_transition_settings_name_the_field(uh_config, text, field):
 
 
 def test_trial_phase_is_the_phase_the_engine_drew(uh_grid):
-    from mcres.transitions import trial_phase
+    from mcres.transits.flights import trial_phase
 
     simulator, rows = engine_rows(uh_grid, 0, 8)
     motion = simulator.classes.motion

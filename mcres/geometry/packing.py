@@ -18,11 +18,12 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.validation import explain_validity
 
-from .config import Area, Config, ConfigError
+from ..config import Area, Config, ConfigError
 
 #: Hard cap on the number of leaf positions the packing grid may hold; beyond it the tables
 #: would not fit in memory on an ordinary machine.
 MAX_GRID_LEAVES = 4_000_000
+
 
 #: Neighbour offsets (di, dj) in the order the lending rule tries them: the four edge
 #: neighbours before the four corner neighbours, each group in cell order (bottom row first,
@@ -133,6 +134,21 @@ class Packing:
             inside = (i >= 0) & (i < cols) & (j >= 0) & (j < rows)
             out[inside, k] = lookup[j[inside], i[inside]]
         return out
+
+    def document(self) -> dict:
+        """The packing as ``mcres plan --json`` prints it: leaves (id, cell, centre, side,
+        weight), cells per level, grid origin and leaf side (metres, m^2)."""
+        centers = self.centers(1)
+        return {
+            "leaves": [
+                {"id": u, "i": int(i), "j": int(j), "center": [float(x), float(y)],
+                 "side": self.leaf_side, "weight": float(w)}
+                for u, ((i, j), (x, y), w) in enumerate(zip(self.cells[0], centers, self.weights))
+            ],
+            "cells": {str(level): count for level, count in self.counts().items()},
+            "origin": [self.origin, self.origin],
+            "leaf_side": self.leaf_side,
+        }
 
     def leaf_boxes(self) -> np.ndarray:
         """Shapely boxes of the deployed leaves."""

@@ -27,8 +27,6 @@ counts, so it can be tested on synthetic data without the engine.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import time
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
@@ -36,78 +34,22 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from scipy import stats
 
-from .config import Config, ConfigError
+from .. import __version__
+from ..config import Config, ConfigError
+from ..config.metrics import expectation_problems, parse_metric, point_index
+from ..geometry.levels import quality_unit
+from ..sim.accumulator import HIST_BINS, TIME_BIN_MS, Accumulator
+from ..sim.model import Model
+from ..sim.simulator import Simulator
+from ..sim.stats import mean_bounds, proportion_bounds, quantile_bounds
+from ..util.files import atomic_write
 
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
 
+
 #: ``mcres check`` exit codes: all pass, any fails, none fails but some are undecided.
 EXIT_CODES = {PASS: 0, FAIL: 1, INCONCLUSIVE: 3}
-
-
-# --- bounds and verdicts (pure functions of counts) --------------------------------------
-
-
-def proportion_bounds(count, trials, confidence: float):
-    """One-sided Clopper-Pearson bounds ``(low, high)`` on a binomial proportion.
-
-    Each bound alone holds with probability at least ``confidence``; together they are the
-    two-sided exact interval at ``2 * confidence - 1``. Works elementwise on arrays.
-    """
-    k, n = np.asarray(count, dtype=float), np.asarray(trials, dtype=float)
-    alpha = 1.0 - confidence
-    with np.errstate(invalid="ignore", divide="ignore"):
-        low = np.where(k > 0, stats.beta.ppf(alpha, k, n - k + 1), 0.0)
-        high = np.where(k < n, stats.beta.ppf(1.0 - alpha, k + 1, n - k), 1.0)
-    return low, high
-
-
-def mean_bounds(total: float, total_sq: float, trials: int, confidence: float,
-                lowest: float, highest: float) -> tuple[float, float]:
-    """One-sided normal (CLT) bounds on a mean from the sum and sum of squares of its samples.
-
-    ``mean -/+ z_c * s / sqrt(n)`` with the sample variance ``s^2``, clipped to the values the
-    quantity can take, ``[lowest, highest]`` (a single trial gives the whole range).
-    """
-    mean = total / trials
-    if trials < 2:
-        return lowest, highest
-    variance = max(0.0, (total_sq - trials * mean**2) / (trials - 1))  # rounding can go below 0
-    half = stats.norm.ppf(confidence) * math.sqrt(variance / trials)
-    return max(lowest, mean - half), min(highest, mean + half)
-
-
-def quantile_bounds(hist: np.ndarray, q: float, confidence: float, lower_edges: np.ndarray,
-                    upper_edges: np.ndarray) -> tuple[float, float, float]:
-    """Estimate and one-sided order-statistic bounds on the ``q``-quantile of binned samples.
-
-    With ``n`` samples, the ``r``-th smallest is at most the true quantile with probability
-    ``P(Binomial(n, q) >= r)`` and the ``s``-th smallest at least it with probability
-    ``P(Binomial(n, q) <= s - 1)``, for any distribution; ``r`` is the largest and ``s`` the
-    smallest rank that reach ``confidence``. An order statistic is known only to its bin, so the
-    low bound is the lower edge of its bin and the high bound the upper edge; where no rank
-    reaches ``confidence``, the bound is the first lower or last upper edge. The estimate is the
-    upper edge of the bin of rank ``ceil(q n)``.
-    """
-    n = int(hist.sum())
-    cumulative = np.cumsum(hist)
-    bin_of = lambda rank: int(np.searchsorted(cumulative, rank))  # noqa: E731 (1-based rank)
-    estimate = float(upper_edges[bin_of(max(1, math.ceil(q * n)))])
-    # r: largest rank with P(X >= r) >= c; s: smallest rank with P(X <= s - 1) >= c.
-    r = int(stats.binom.ppf(1.0 - confidence, n, q))
-    while r > 0 and stats.binom.sf(r - 1, n, q) < confidence:
-        r -= 1
-    while r < n and stats.binom.sf(r, n, q) >= confidence:
-        r += 1
-    s = max(1, int(stats.binom.ppf(confidence, n, q)))
-    while s > 1 and stats.binom.cdf(s - 2, n, q) >= confidence:
-        s -= 1
-    while s <= n and stats.binom.cdf(s - 1, n, q) < confidence:
-        s += 1
-    low = float(lower_edges[bin_of(r)]) if r >= 1 else float(lower_edges[0])
-    high = float(upper_edges[bin_of(s)]) if s <= n else float(upper_edges[-1])
-    return estimate, low, high
 
 
 def verdict(op: str, value, low, high):
@@ -135,23 +77,11 @@ def look_confidence(confidence: float, looks: int) -> float:
     return 1.0 - (1.0 - confidence) / looks
 
 
-# --- metrics -----------------------------------------------------------------------------
-
-
 @dataclass(frozen=True)
 class Bounds:
     estimate: float
     low: float
     high: float
-
-
-@dataclass(frozen=True)
-class Metric:
-    """A quantity the gate can judge: ``bounds(acc, tables, level, confidence) -> Bounds``."""
-
-    bounds: Callable
-    per_level: bool = False  # named ``name.<level>``, level 1..L
-    description: str = ""
 
 
 def _proportion(count: int, n: int, confidence: float) -> Bounds:
@@ -164,7 +94,7 @@ def _mean(total: float, total_sq: float, n: int, confidence: float, highest: flo
 
 
 def _qoc_mean(acc, tables, level, confidence):
-    scale = tables.total_weight * 2 ** (tables.levels - 1)
+    scale = tables.total_weight * quality_unit(tables.levels)
     return _mean(acc.quality_weight / scale, acc.qoc_sq, acc.trials, confidence, 1.0)
 
 
@@ -174,8 +104,6 @@ def _coverage_mean(acc, tables, level, confidence):
 
 
 def _qoc_loss_p95(acc, tables, level, confidence):
-    from .montecarlo import HIST_BINS
-
     # QoC bin b holds [b/B, (b+1)/B) (bin B: exactly 1), so QoC loss bin j = B - b holds
     # ((j-1)/B, j/B] (bin 0: exactly 0).
     loss_hist = acc.qoc_hist[::-1]
@@ -190,8 +118,6 @@ def _recovery_time_mean(acc, tables, level, confidence):
 
 
 def _recovery_time_p95(acc, tables, level, confidence):
-    from .montecarlo import TIME_BIN_MS
-
     # Bin j holds [j, j + 1) * 10 ms; one more, empty, bin stands for "beyond the largest",
     # so a high bound no rank reaches is unbounded rather than the largest time seen.
     hist = np.append(acc.time_hist, 0)
@@ -201,79 +127,21 @@ def _recovery_time_p95(acc, tables, level, confidence):
     return Bounds(*quantile_bounds(hist, 0.95, confidence, j * TIME_BIN_MS / 1000, upper))
 
 
-#: Every metric an expectation can name; adding one is one entry here.
-METRICS: dict[str, Metric] = {
-    "success_rate": Metric(
-        lambda acc, tables, level, c: _proportion(acc.success, acc.trials, c),
-        description="share of trials that end in full coverage"),
-    "qoc_mean": Metric(_qoc_mean, description="mean quality of coverage"),
-    "qoc_loss_p95": Metric(_qoc_loss_p95, description="95th percentile of QoC loss"),
-    "coverage_mean": Metric(_coverage_mean, description="mean covered fraction of the area"),
-    "level_mean": Metric(
-        lambda acc, tables, level, c: _mean(float(acc.level_count[level - 1]),
-                                            float(acc.level_sq[level - 1]), acc.trials, c,
-                                            float(tables.n)),
-        per_level=True, description="mean number of UAVs at level l"),
-    "top_level_share": Metric(
-        lambda acc, tables, level, c: _proportion(int(acc.top_level[level - 1:].sum()),
-                                                  acc.trials, c),
-        per_level=True, description="share of trials whose highest level is l or more"),
-    "recovery_time_mean": Metric(_recovery_time_mean,
-                                 description="mean recovery time, seconds (SPEC 6)"),
-    "recovery_time_p95": Metric(_recovery_time_p95,
-                                description="95th percentile of recovery time, seconds"),
+#: Each metric's bounds, ``(acc, tables, level, confidence) -> Bounds``, by the names of
+#: :data:`mcres.config.metrics.METRICS` (a new metric is one entry there and one here).
+BOUNDS: dict[str, Callable] = {
+    "success_rate": lambda acc, tables, level, c: _proportion(acc.success, acc.trials, c),
+    "qoc_mean": _qoc_mean,
+    "qoc_loss_p95": _qoc_loss_p95,
+    "coverage_mean": _coverage_mean,
+    "level_mean": lambda acc, tables, level, c: _mean(
+        float(acc.level_count[level - 1]), float(acc.level_sq[level - 1]), acc.trials, c,
+        float(tables.n)),
+    "top_level_share": lambda acc, tables, level, c: _proportion(
+        int(acc.top_level[level - 1:].sum()), acc.trials, c),
+    "recovery_time_mean": _recovery_time_mean,
+    "recovery_time_p95": _recovery_time_p95,
 }
-
-
-def parse_metric(name: str, levels: int) -> tuple[Metric, int | None]:
-    """The metric and level an expectation names; ConfigError (field ``metric``) if unknown."""
-    base, dot, suffix = name.partition(".")
-    metric = METRICS.get(base)
-    known = ", ".join(f"{k}.<level>" if m.per_level else k for k, m in METRICS.items())
-    if metric is None:
-        raise ConfigError("metric", f"unknown metric {name!r} (known: {known})")
-    if not metric.per_level:
-        if dot:
-            raise ConfigError("metric", f"{base} takes no level, got {name!r}")
-        return metric, None
-    if not suffix.isdigit() or not 1 <= int(suffix) <= levels:
-        raise ConfigError("metric", f"{base} needs a level 1..{levels}, as in {base}.2; "
-                                    f"got {name!r}")
-    return metric, int(suffix)
-
-
-def point_index(config: Config, at: float | None) -> int:
-    """The index in ``config.failure_points()`` of an expectation's ``at`` (0: headline)."""
-    if at is None:
-        return 0
-    if config.sweep is None:
-        raise ConfigError("at", f"at = {at:g} names a sweep value, but the config has no sweep")
-    if at not in config.sweep.values:
-        values = ", ".join(f"{v:g}" for v in config.sweep.values)
-        raise ConfigError("at", f"{at:g} is not one of the sweep values ({values})")
-    return 1 + config.sweep.values.index(at)
-
-
-def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
-    """``(index, field, problem)`` for every expectation the config cannot judge."""
-    problems = []
-    for k, e in enumerate(config.expect):
-        try:
-            parse_metric(e.metric, config.packing.levels)
-        except ConfigError as err:
-            problems.append((k, "metric", err.problem))
-        else:
-            if e.metric.startswith("recovery_time") and not config.timed:
-                problems.append((k, "metric", f"{e.metric} needs transit times "
-                                 "(transitions.enabled: true and packing.levels >= 2)"))
-        try:
-            point_index(config, e.at)
-        except ConfigError as err:
-            problems.append((k, "at", err.problem))
-    return problems
-
-
-# --- running the gate --------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -319,8 +187,6 @@ class CheckResult:
 
     def document(self) -> dict:
         """The machine-readable verdicts of ``mcres check --json``."""
-        from . import __version__
-
         return {
             "mcres": __version__,
             "config": self.config.name,
@@ -357,16 +223,13 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
                                           f"got {max_trials}")
     looks = schedule(first, max_trials) if until_decided else [first]
 
-    from .montecarlo import Accumulator, Simulator
-    from .scenario import Planner
-
     start = time.perf_counter()
-    simulator = Simulator(Planner(config), chunk_size=min(config.run.chunk_size, first))
+    simulator = Simulator(Model(config), chunk_size=min(config.run.chunk_size, first))
     index = [point_index(config, e.at) for e in config.expect]
     metrics = [parse_metric(e.metric, config.packing.levels) for e in config.expect]
     points = [simulator.points[i] for i in index]
     # One accumulator per failure setting: the headline repeated as a sweep value runs once.
-    tables = simulator.planner.tables
+    tables = simulator.model.tables
     runs = {}
     for i, point in zip(index, points):
         runs.setdefault(point, (i, Accumulator(tables.levels, tables.n)))
@@ -377,7 +240,7 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
         verdicts = []
         for e, (metric, level), point in zip(config.expect, metrics, points):
             c = look_confidence(e.confidence, len(looks))
-            b = metric.bounds(runs[point][1], simulator.planner.tables, level, c)
+            b = BOUNDS[metric](runs[point][1], simulator.model.tables, level, c)
             verdicts.append(Verdict(e.metric, e.op, e.value, e.confidence, e.at,
                                     point.model_dump(), n, c, b.estimate, b.low, b.high,
                                     verdict(e.op, e.value, b.low, b.high)))
@@ -385,9 +248,6 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
             break
     return CheckResult(config, verdicts, seed, n, looks, until_decided,
                        time.perf_counter() - start)
-
-
-# --- output ------------------------------------------------------------------------------
 
 
 def _where(config: Config, v: Verdict) -> str:
@@ -418,8 +278,6 @@ def format_table(result: CheckResult) -> str:
 def junit_tree(result: CheckResult) -> ET.ElementTree:
     """JUnit XML: one testcase per expectation, ``failure`` for FAIL, ``skipped`` for
     INCONCLUSIVE."""
-    from . import __version__
-
     counts = {s: sum(v.verdict == s for v in result.verdicts) for s in EXIT_CODES}
     suites = ET.Element("testsuites")
     suite = ET.SubElement(suites, "testsuite", {
@@ -455,14 +313,6 @@ def check_writable(path: str | Path, field: str = "--junit") -> None:
 
 
 def write_junit(result: CheckResult, path: str | Path) -> Path:
-    """Write :func:`junit_tree` to ``path`` atomically (a temporary sibling, then replace)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            junit_tree(result).write(fh, encoding="utf-8", xml_declaration=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write :func:`junit_tree` to ``path`` atomically."""
+    return atomic_write(path, lambda tmp: junit_tree(result).write(
+        tmp, encoding="utf-8", xml_declaration=True))

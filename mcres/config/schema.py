@@ -1,17 +1,15 @@
-"""The run configuration: a YAML file checked against a pydantic schema.
+"""The run configuration's schema (pydantic): what a config may say, with units and bounds.
 
-Every problem with a config is raised as :class:`ConfigError`, whose message names the field
-(a dotted path such as ``vehicle.min_loiter_radius``) and the problem; the CLI turns it into
-exit code 2. Units: metres, degrees in the file (converted where used), seconds.
+Every problem is raised as :class:`~mcres.config.errors.ConfigError`, whose message names the
+field (a dotted path such as ``vehicle.min_loiter_radius``) and the problem. Units: metres,
+degrees in the file (converted where used), seconds.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -22,16 +20,10 @@ from pydantic import (
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+from .errors import ConfigError
+from .metrics import expectation_problems
+
 GRAVITY = 9.80665  # m/s^2
-
-
-class ConfigError(ValueError):
-    """A config or command-line value that mcres cannot use; ``field`` names where it is."""
-
-    def __init__(self, field: str, problem: str):
-        self.field = field
-        self.problem = problem
-        super().__init__(f"{field}: {problem}" if field else problem)
 
 
 class _Model(BaseModel):
@@ -119,6 +111,7 @@ class Cluster(_Model):
 
 Failures = Annotated[Union[KOfN, Fraction, IID, Cluster], Field(discriminator="model")]
 
+
 #: The parameter each failure model accepts in a sweep, by model.
 SWEEPABLE = {
     "k_of_n": ("k",),
@@ -136,8 +129,8 @@ class Sweep(_Model):
 class Run(_Model):
     trials: int = Field(10_000, ge=1, le=2**31 - 1)  # trial indices are int32
     seed: int = Field(0, ge=0, lt=2**32)
-    # A chunk runs as small batches, so its memory hardly grows with its size; on UH 8192 was
-    # as fast as 16384 and faster than 4096 (fewer calls).
+    # A chunk runs as small batches, so its memory hardly grows with its size, and bigger
+    # chunks mean fewer engine calls.
     chunk_size: int = Field(8192, ge=1, le=1 << 20)
     memory_mb: int = Field(2048, ge=16, description="engine memory for one chunk; caps chunk_size")
 
@@ -171,7 +164,7 @@ class Base(_Model):
 class Expectation(_Model):
     """One claim of ``mcres check``: ``metric op value`` at one point, with this confidence.
 
-    ``metric`` is a name of :data:`mcres.check.METRICS`, with ``.<level>`` for the per-level
+    ``metric`` is a name of :data:`mcres.config.metrics.METRICS`, with ``.<level>`` for the per-level
     ones (``level_mean.2``); ``at`` is a sweep value (absent: the headline setting).
     """
 
@@ -183,6 +176,9 @@ class Expectation(_Model):
 
 
 class Config(_Model):
+    """A whole run: area, vehicle, packing, failures, optional sweep, run settings, transitions,
+    deployment base and the gate's expectations (see the README's Configs section)."""
+
     name: str = Field("run", pattern=r"^[A-Za-z0-9_.-]+$")
     area: Area
     vehicle: Vehicle
@@ -225,8 +221,6 @@ class Config(_Model):
     def _expectations_fit(self) -> "Config":
         if not self.expect:
             return self
-        from .check import expectation_problems  # the metric registry lives with the gate
-
         problems = expectation_problems(self)
         if problems:
             # A ValidationError keeps each problem's location (expect.0.metric); a ValueError
@@ -283,52 +277,3 @@ def _as_config_error(err: ValidationError, prefix: str = "") -> ConfigError:
     elif first["type"] == "missing":
         message = "required key is missing"
     return ConfigError(_field_path(first["loc"], prefix), message)
-
-
-def _reject_tags(text: str, source: str) -> None:
-    # safe_load already refuses Python objects; explicit tags of any kind are refused too, so a
-    # config means what it looks like.
-    for event in yaml.parse(text):
-        tag = getattr(event, "tag", None)
-        if tag is not None:
-            mark = event.start_mark
-            raise ConfigError(source, f"YAML tags are not allowed ({tag} at line {mark.line + 1})")
-
-
-def parse_config(text: str, name: str = "run", source: str = "config") -> Config:
-    """Validate YAML ``text``; ``name`` is the run name used when the file gives none."""
-    try:
-        _reject_tags(text, source)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(err, "problem", None) or str(err)
-        raise ConfigError(source, f"YAML syntax error{where}: {problem}") from None
-    if data is None:
-        raise ConfigError(source, "the file is empty")
-    if not isinstance(data, dict):
-        raise ConfigError(source, f"expected a mapping of keys, got {type(data).__name__}")
-    data.setdefault("name", name)
-    try:
-        return Config.model_validate(data)
-    except ValidationError as err:
-        raise _as_config_error(err) from None
-
-
-def load_config(path: str | Path) -> Config:
-    """Read and validate a YAML config file; the run name defaults to the file's stem."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(str(path), "no such file") from None
-    except IsADirectoryError:
-        raise ConfigError(str(path), "is a directory, not a config file") from None
-    except OSError as err:
-        raise ConfigError(str(path), f"cannot be read ({err.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise ConfigError(str(path), f"is not UTF-8 text (byte {err.start})") from None
-    return parse_config(text, name=path.stem, source=str(path))

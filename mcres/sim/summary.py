@@ -1,35 +1,11 @@
-"""Estimates with intervals from the Monte-Carlo accumulators."""
+"""``summary.json``'s estimates of one point, and the same as a table (``summary.csv``)."""
 
 from __future__ import annotations
 
-import numpy as np
-from scipy import stats
+import pandas as pd
 
-from .montecarlo import HIST_BINS, KINDS, TIME_BIN_MS, Accumulator
-
-
-def proportion_ci(count: int, trials: int, confidence: float = 0.95,
-                  method: str = "wilson") -> tuple[float, float]:
-    """Two-sided interval for a binomial proportion (Wilson or Clopper-Pearson 'exact')."""
-    if trials == 0:
-        return (0.0, 1.0)
-    ci = stats.binomtest(count, trials).proportion_ci(confidence_level=confidence, method=method)
-    return (float(ci.low), float(ci.high))
-
-
-def hist_quantile(hist: np.ndarray, q: float, bins_per_unit: int = HIST_BINS) -> float:
-    """The q-quantile of binned values, the lower edge of its bin; bin ``b`` starts at
-    ``b / bins_per_unit`` (default: QoC and coverage, binned by :data:`HIST_BINS`)."""
-    total = hist.sum()
-    if total == 0:
-        return float("nan")
-    rank = max(1, int(np.ceil(q * total)))
-    return float(np.searchsorted(np.cumsum(hist), rank) / bins_per_unit)
-
-
-def time_quantile(hist: np.ndarray, q: float) -> float:
-    """The q-quantile of recovery times binned by :data:`TIME_BIN_MS`, seconds: its bin's lower edge."""
-    return hist_quantile(hist, q, 1000 // TIME_BIN_MS)
+from .accumulator import KINDS, Accumulator
+from .stats import hist_quantile, proportion_ci, time_quantile
 
 
 def point_summary(params: dict, acc: Accumulator, total_weight: int) -> dict:
@@ -66,3 +42,15 @@ def _transit_summary(acc: Accumulator) -> dict:
         },
         "distance_mean": acc.distance_dm / n / 10,
     }
+
+
+def summary_frame(summary: dict) -> pd.DataFrame:
+    rows = []
+    for point in summary["points"]:
+        row = {f"params.{k}": v for k, v in point["params"].items()}
+        rest = {k: v for k, v in point.items() if k != "params"}
+        row.update(pd.json_normalize(rest, sep=".").iloc[0].to_dict())
+        lo, hi = row.pop("success.ci")
+        row["success.ci_low"], row["success.ci_high"] = lo, hi
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -16,8 +16,8 @@ import numpy as np
 import shapely
 from jax.extend.random import threefry_2x32
 
-from .config import KOfN
-from .packing import Packing
+from ..config import KOfN
+from ..geometry.packing import Packing
 
 
 @jax.tree_util.register_dataclass
@@ -79,7 +79,8 @@ def _floyd(key: jax.Array, n: int, k: jax.Array, size: int, put, picks):
     return jax.lax.fori_loop(0, (k + size - 1) // size, block, picks)
 
 
-def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
+def k_of_n(key: jax.Array, tables: FailureTables, params: dict,
+           bitset_max_n: int = BITSET_MAX_N) -> jax.Array:
     """Exactly ``k`` distinct UAVs, uniformly over the k-subsets (Floyd's algorithm).
 
     Floyd's k steps replace a sort of all n UAVs, which dominated the trial cost. Step ``j``
@@ -89,7 +90,7 @@ def k_of_n(key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
     and so the failed sets, are the same either way.
     """
     n, k = tables.n, params["k"]
-    if n > BITSET_MAX_N:
+    if n > bitset_max_n:
         def put(failed, t, j, valid):
             # An invalid step writes out of bounds, which "drop" ignores: no copy of the mask.
             u = jnp.where(valid, jnp.where(failed[t], j, t), n)
@@ -165,3 +166,12 @@ class ClusterModel:
     def __call__(self, key: jax.Array, tables: FailureTables, params: dict) -> jax.Array:
         return cluster(key, tables, params, self.max_count)
 
+
+#: ``fold_in`` salt of a trial's random failure phase (the failures use the trial key itself).
+PHASE_SALT = 0x7068
+
+
+def failure_phase_index(key: jax.Array, phase_grid: int) -> jax.Array:
+    """Level 1's phase at the failures of the trial with key ``key``, as an index on the
+    ``phase_grid`` values (SPEC 6: uniform among them, from the trial's own stream)."""
+    return jax.random.randint(jax.random.fold_in(key, PHASE_SALT), (), 0, phase_grid)

@@ -1,0 +1,87 @@
+"""The names of the quantities ``mcres check`` can judge, shared by the schema and the gate.
+
+The schema checks an ``expect:`` entry against these names when a config is loaded; the gate
+(:mod:`mcres.outputs.gate`) gives each name its bounds. Adding a metric is one entry here and
+one function there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .schema import Config
+
+
+@dataclass(frozen=True)
+class MetricName:
+    """A metric's spelling: ``name`` or, ``per_level``, ``name.<level>``."""
+
+    description: str
+    per_level: bool = False
+    timed: bool = False  # needs transit times (SPEC 6)
+
+
+#: Every metric an expectation can name.
+METRICS: dict[str, MetricName] = {
+    "success_rate": MetricName("share of trials that end in full coverage"),
+    "qoc_mean": MetricName("mean quality of coverage"),
+    "qoc_loss_p95": MetricName("95th percentile of QoC loss"),
+    "coverage_mean": MetricName("mean covered fraction of the area"),
+    "level_mean": MetricName("mean number of UAVs at level l", per_level=True),
+    "top_level_share": MetricName("share of trials whose highest level is l or more",
+                                  per_level=True),
+    "recovery_time_mean": MetricName("mean recovery time, seconds (SPEC 6)", timed=True),
+    "recovery_time_p95": MetricName("95th percentile of recovery time, seconds", timed=True),
+}
+
+
+def parse_metric(name: str, levels: int) -> tuple[str, int | None]:
+    """The metric and level an expectation names; ConfigError (field ``metric``) if unknown."""
+    base, dot, suffix = name.partition(".")
+    metric = METRICS.get(base)
+    known = ", ".join(f"{k}.<level>" if m.per_level else k for k, m in METRICS.items())
+    if metric is None:
+        raise ConfigError("metric", f"unknown metric {name!r} (known: {known})")
+    if not metric.per_level:
+        if dot:
+            raise ConfigError("metric", f"{base} takes no level, got {name!r}")
+        return base, None
+    if not suffix.isdigit() or not 1 <= int(suffix) <= levels:
+        raise ConfigError("metric", f"{base} needs a level 1..{levels}, as in {base}.2; "
+                                    f"got {name!r}")
+    return base, int(suffix)
+
+
+def point_index(config: Config, at: float | None) -> int:
+    """The index in ``config.failure_points()`` of an expectation's ``at`` (0: headline)."""
+    if at is None:
+        return 0
+    if config.sweep is None:
+        raise ConfigError("at", f"at = {at:g} names a sweep value, but the config has no sweep")
+    if at not in config.sweep.values:
+        values = ", ".join(f"{v:g}" for v in config.sweep.values)
+        raise ConfigError("at", f"{at:g} is not one of the sweep values ({values})")
+    return 1 + config.sweep.values.index(at)
+
+
+def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
+    """``(index, field, problem)`` for every expectation the config cannot judge."""
+    problems = []
+    for k, e in enumerate(config.expect):
+        try:
+            parse_metric(e.metric, config.packing.levels)
+        except ConfigError as err:
+            problems.append((k, "metric", err.problem))
+        else:
+            if METRICS[e.metric.partition(".")[0]].timed and not config.timed:
+                problems.append((k, "metric", f"{e.metric} needs transit times "
+                                 "(transitions.enabled: true and packing.levels >= 2)"))
+        try:
+            point_index(config, e.at)
+        except ConfigError as err:
+            problems.append((k, "at", err.problem))
+    return problems

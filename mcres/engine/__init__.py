@@ -1,0 +1,3 @@
+"""The JAX engine: static tables, failure models, the recovery rules and the chunk program."""
+
+

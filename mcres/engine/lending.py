@@ -1,0 +1,170 @@
+"""Step B of SPEC 3 (lend): orphans in cell order borrow from a neighbour with two UAVs or more.
+
+A loan changes who may lend next, so the step is a ``lax.while_loop`` over the orphans in
+cell order, each iteration touching only the lender's quadtree block.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..geometry.packing import NEIGHBOUR_OFFSETS
+from .quadtree import _choose, _cover_minima
+from .tables import Tables
+
+
+class LendCarry(NamedTuple):
+    """The lending loop's state. ``grids``: levels 1..``level``; ``inside``, ``orphan``: flat
+    quadtree-major counts and orphan flags; ``next``: the row-major index of the next orphan
+    to visit (the cell count when none is left). With records, ``lent`` / ``lender`` /
+    ``second`` are flat row-major arrays (who was lent to each orphan, from which cell, who
+    replaced the lender); without, the numbers of lends and lender-promotes (``lender`` 0)."""
+
+    grids: tuple
+    inside: jax.Array
+    orphan: jax.Array
+    next: jax.Array
+    lent: jax.Array
+    lender: jax.Array
+    second: jax.Array
+
+
+def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array,
+          record: bool):
+    """Step B at ``level``: orphans in cell order borrow from the nearest neighbour with >= 2 UAVs.
+
+    With ``record``, returns who was lent to each orphan, by whom, and who replaced the
+    lender (flat row-major arrays); without, only the numbers of lends and lender-promotes,
+    which keeps the loop's state small.
+    """
+    # Orphans and counts stay in quadtree-major order: the loop finds the next orphan in cell
+    # order through each cell's row-major index (a table). Reordering them to row-major first
+    # costs a gather per call, and filtering out the orphans with no possible lender a pass
+    # over the neighbours; both cost more than the loop steps they save.
+    cells = orphan.size
+    orphan, inside = orphan.ravel(), inside.ravel()
+    dtype = occupant[0].dtype
+    none = jnp.full((cells,), -1, dtype)
+    if record:
+        records = (none, jnp.full((cells,), -1, jnp.int32), none)
+    else:
+        records = (jnp.int32(0), jnp.int32(0), jnp.int32(0))
+    first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
+    carry = LendCarry(tuple(occupant[:level]), inside, orphan, first, *records)
+    out = _lend_loop(level, record)(tables, carry)
+    return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
+
+
+@functools.cache
+def _lend_loop(level: int, record: bool):
+    """The loop of step B at ``level``: ``loop(tables, carry) -> carry``, one orphan per step.
+
+    Vmapped, a while loop with a per-trial condition runs until the last trial is done and,
+    every step, selects each trial's whole carry (all its grids) between the old and the new
+    value, which costs more than the step itself. A step of a finished trial changes nothing
+    (its orphans are used up), so the batched loop here runs the vmapped step on every trial,
+    with one condition for the batch and no selects.
+    """
+    def loop(tables, carry):
+        return jax.lax.while_loop(*_lend_step(tables, level, record), carry)
+
+    batchable = jax.custom_batching.custom_vmap(loop)
+
+    @batchable.def_vmap
+    def _(axis_size, in_batched, tables, carry):
+        tables_batched, carry_batched = in_batched
+        if any(jax.tree.leaves(tables_batched)):
+            axes = jax.tree.map(lambda b: 0 if b else None, (tables_batched, carry_batched))
+            out = jax.vmap(loop, in_axes=axes)(tables, carry)
+        else:
+            carry = jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + x.shape),
+                                 carry, carry_batched)
+            cond, body = _lend_step(tables, level, record)
+            out = jax.lax.while_loop(lambda c: jax.vmap(cond)(c).any(), jax.vmap(body), carry)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return batchable
+
+
+def _lend_step(tables: Tables, level: int, record: bool):
+    """``(cond, body)`` of the lending loop over a :class:`LendCarry`."""
+    L = tables.levels
+    scale = 2 ** (L + 1 - level)
+    rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
+    cells = rows * cols
+    address = tables.address[level - 2]
+    depths = [level - lv for lv in range(1, level + 1)]
+    tail = (1,) * (L + 3 - level)  # the address axes: fixed to the lender
+    index = tables.from_quad[level - 2]  # cell order of the flat quadtree-major cells
+    to_quad = tables.to_quad[level - 1]
+    offsets = jnp.asarray(NEIGHBOUR_OFFSETS, dtype=jnp.int32)
+    n_ranks = tables.n_ranks[level - 2]
+    lend_rank = tables.lend_rank[level - 2]
+    self_rank = list(tables.self_rank[level - 2])
+    dtype = tables.leaf_id.dtype
+
+    def body(carry):
+        grids, inside, orphan, s, lent, lender, second = carry
+        active = s < cells  # s: this orphan's row-major index
+        s = jnp.minimum(s, cells - 1)
+        sj, si = s // cols, s % cols
+        ni, nj = si + offsets[:, 0], sj + offsets[:, 1]
+        ok = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
+        ok &= inside[to_quad[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)]] >= 2
+        # The lender's direction as a plain minimum (XLA's CPU argmax, a reduction over
+        # value-index pairs, costs more).
+        k = jnp.where(ok, jnp.arange(len(NEIGHBOUR_OFFSETS)), len(NEIGHBOUR_OFFSETS)).min()
+        has = active & (k < len(NEIGHBOUR_OFFSETS))
+        k = jnp.minimum(k, len(NEIGHBOUR_OFFSETS) - 1)
+        lf = nj[k] * cols + ni[k]
+        a = tuple(address[lf])
+        starts = [(0,) * d + a for d in depths]
+        sizes = [(4,) * d + tail for d in depths]
+        local = [(4,) * d + (1,) for d in depths]
+        blocks = [jax.lax.dynamic_slice(g, st, sz).reshape(sh)
+                  for g, st, sz, sh in zip(grids, starts, sizes, local)]
+        present = [jax.lax.dynamic_slice(e, st, sz).reshape(sh)
+                   for e, st, sz, sh in zip(tables.exists, starts, sizes, local)]
+
+        # x1: rule C with the orphan as destination. Inside the lender's block nothing covers
+        # from above (levels > `level` are empty).
+        ranks = [r[k] for r in lend_rank]
+        x1 = _choose(blocks, _cover_minima(blocks, present, level), ranks, n_ranks, depths,
+                     tables.n)[0]
+        x1 = jnp.where(has, x1, -1)
+        blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
+        # x2: if the lender is no longer covered, rule C with the lender as destination.
+        minima = _cover_minima(blocks, present, level)
+        need2 = has & (minima[-1][0] < 1)
+        x2 = _choose(blocks, minima, self_rank, n_ranks, depths, tables.n)[0]
+        x2 = jnp.where(need2, x2, -1)
+        blocks = [jnp.where((blk >= 0) & (blk == x2), -1, blk) for blk in blocks]
+        blocks[-1] = jnp.where(need2, x2, blocks[-1])
+
+        grids = [jax.lax.dynamic_update_slice(g, blk.reshape(sz), st)
+                 for g, blk, sz, st in zip(grids, blocks, sizes, starts)]
+        # The orphan's cell by its quadtree address: a flat index would reshape the grid,
+        # which makes XLA copy it between layouts every step.
+        o = tuple(address[s])
+        grids[-1] = grids[-1].at[o].set(jnp.where(has, x1, grids[-1][o]))
+        inside = inside.at[to_quad[lf]].add(-has.astype(dtype))
+        inside = inside.at[to_quad[s]].set(jnp.where(has, 1, inside[to_quad[s]]))
+        if record:
+            lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
+            lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
+            second = second.at[s].set(jnp.where(need2, x2, second[s]))
+        else:
+            lent, second = lent + has, second + need2
+        # The next orphan, found here rather than in the loop's test (one reduction a step).
+        after = jnp.where(orphan & (index > s), index, cells).min()
+        return LendCarry(tuple(grids), inside, orphan, jnp.where(active, after, cells), lent,
+                         lender, second)
+
+    def cond(carry):
+        return carry.next < cells
+
+    return cond, body

@@ -1,0 +1,3 @@
+"""Geometry on the host and in JAX: the square packing, per-level sizes, Dubins paths."""
+
+

@@ -1,0 +1,54 @@
+"""The report's figures, one function per figure, each returning a matplotlib Figure.
+
+Every function takes objects of the Python API (a :class:`~mcres.geometry.packing.Packing`,
+the config's :class:`~mcres.config.schema.Vehicle`, a :class:`~mcres.sim.scenario.Scenario`,
+Monte-Carlo :class:`~mcres.sim.accumulator.Point` objects or their ``summary.json`` dicts,
+the transitions' :class:`~mcres.transits.motion.Motion` and
+:class:`~mcres.transits.flights.Flights`), never file paths, so a notebook draws them from a
+fresh ``simulate`` exactly as the report draws them from a saved run::
+
+    result = mcres.simulate(config, trials=2000)
+    fig = figures.resilience_curves(result.summary()["points"][1:], "failures.k",
+                                    result.model.packing.n_leaves)
+
+Figures are bare :class:`matplotlib.figure.Figure` objects (no pyplot): drawing neither
+needs nor changes a global backend or figure registry, and nothing has to be closed.
+Lengths are metres. Each level keeps one colour (:data:`LEVEL_COLOURS`) in every figure.
+
+Maps of the area are in :mod:`.maps`, estimates in :mod:`.curves`, flights in :mod:`.paths`.
+"""
+
+from .curves import (
+                     convergence,
+                     level_distribution,
+                     qoc_distribution,
+                     recovery_time_distribution,
+                     resilience_curves,
+)
+from .maps import criticality_map, deployment_map, scenario_panels
+from .paths import (
+                     MAX_PATHS,
+                     FlightPaths,
+                     deployment_paths,
+                     flight_paths,
+                     longest_flight,
+                     subset,
+                     transition_detail,
+                     transition_paths,
+)
+from .style import (
+                     LEVEL_COLOURS,
+                     MAIN_PARAM,
+                     PARAM_LABELS,
+                     STYLE,
+                     level_colour,
+                     setting_label,
+)
+
+__all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "STYLE", "FlightPaths",
+           "convergence", "criticality_map", "deployment_map", "deployment_paths", "flight_paths",
+           "level_colour", "level_distribution", "longest_flight", "qoc_distribution",
+           "recovery_time_distribution", "resilience_curves", "scenario_panels", "setting_label",
+           "subset", "transition_detail", "transition_paths"]
+
+

@@ -1,0 +1,128 @@
+"""The run report (issue 3): ``report.html`` and ``report.pdf`` from a run folder.
+
+The report is rebuilt from the saved files alone (``config.yaml``, ``summary.json``,
+``accumulators.npz``); the packing is planned again from the config (cheap, host only) and
+no Monte-Carlo trial is run. One example scenario goes through the recovery rules. With
+transitions (SPEC 6, issue 5) its movers' flights are timed at the failure phase its trial
+drew, and the deployment from the base is planned (up to :data:`DEPLOYMENT_MAX_UAVS` UAVs).
+
+Both files are byte-for-byte functions of those inputs, so two runs with the same seed give
+identical reports: matplotlib is told to write no dates or tool names, the SVG hash salt is
+fixed, and the provenance fields that change from run to run (timings, the creation time)
+stay in ``summary.json`` and out of the report. Each file is written under a temporary name
+and renamed into place, so a reader never sees half a report.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import jinja2
+import matplotlib as mpl
+from matplotlib.backends.backend_pdf import PdfPages
+
+from ... import __version__
+from ...util.files import atomic_write
+from ..figures import level_colour, setting_label
+from ..folder import SavedRun, load_saved_run
+from .captions import figure_specs
+from .example import Transits, example_scenario, transits
+from .pdf import PDF_METADATA, RC, _figure_page, _png_data_uri, _TextPages
+from .tables import (
+    flights_table,
+    headline_table,
+    level_table,
+    packing_table,
+    parameter_table,
+    provenance_table,
+    scenario_table,
+    sweep_table,
+    transitions_table,
+)
+
+
+def verdict(run: SavedRun, transits: Transits | None = None) -> str:
+    """The headline result in a sentence, and with transitions one on the time it takes."""
+    h = run.headline
+    lo, hi = h["success"]["ci"]
+    q = h["qoc"]
+    n = run.model.packing.n_leaves
+    exact = run.config.failures.model in ("k_of_n", "fraction")
+    lost = (f"{h['failed_mean']:.0f} of {n} UAVs failed" if exact
+            else f"{h['failed_mean']:.1f} of {n} UAVs failed on average")
+    return (f"At the headline setting ({setting_label(h['params'])}: {lost}), the recovery "
+            f"rules restored "
+            f"full coverage in {100 * h['success']['rate']:.2f} % of {h['trials']:,} trials "
+            f"(95 % interval {100 * lo:.2f}–{100 * hi:.2f} %); the median QoC loss was "
+            f"{1 - q['p50']:.4f} (5–95 % of trials: {1 - q['p95']:.4f}–{1 - q['p05']:.4f})."
+            + _time_verdict(run, transits))
+
+
+def _time_verdict(run: SavedRun, transits: Transits | None) -> str:
+    if transits is None:
+        return ""
+    t = run.headline["recovery_time"]
+    text = (f" Recovery (the latest mover's arrival in phase) took {t['p50']:.2f} s at the "
+            f"median and at most {t['p95']:.2f} s in 95 % of trials")
+    if transits.deployment is None:
+        return text + "."
+    return text + (f"; deploying the fleet from the base takes "
+                   f"{transits.deployment.recovery_time:.1f} s.")
+
+
+def _template() -> jinja2.Template:
+    text = resources.files("mcres.outputs.report").joinpath("templates/report.html.j2").read_text("utf-8")
+    env = jinja2.Environment(autoescape=True, trim_blocks=True, lstrip_blocks=True,
+                             undefined=jinja2.StrictUndefined)
+    return env.from_string(text)
+
+
+def write_report(run_dir: Path) -> list[Path]:
+    """Write ``report.html`` and ``report.pdf`` into ``run_dir`` from its saved files; returns
+    their paths. Same files in, same bytes out."""
+    run_dir = Path(run_dir)
+    run = load_saved_run(run_dir)
+    example = example_scenario(run.model)
+    transit = transits(run, example)
+    front = [parameter_table(run), level_table(run), packing_table(run)]
+    headline = headline_table(run)
+    back = [scenario_table(example)]
+    if transit is not None:
+        back += [transitions_table(run, transit), flights_table(transit)]
+    back += [sweep_table(run), provenance_table(run)]
+    specs = figure_specs(run, example, transit)
+    summary = verdict(run, transit)
+    title = f"mcres resilience report: {run.config.name}"
+    html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
+    rendered: list[dict] = []
+
+    def write_pdf(path: Path) -> None:
+        with mpl.rc_context(RC), PdfPages(path, metadata=PDF_METADATA) as pdf:
+            pages = _TextPages(pdf)
+            pages.heading(title, size=15)
+            pages.paragraph(summary, size=9.5)
+            for table in front + [headline]:
+                pages.table(table)
+            pages.flush()
+            for number, spec in enumerate(specs, start=1):
+                page, body = _figure_page(spec, number)
+                rendered.append({"id": spec.id, "number": number, "title": spec.title,
+                                 "caption": spec.caption, "src": _png_data_uri(page, body)})
+                pdf.savefig(page)
+            for table in back:
+                pages.table(table)
+            pages.flush()
+
+    def write_html(path: Path) -> None:
+        html = _template().render(
+            title=title, version=__version__, verdict=summary, front=front,
+            headline=headline, back=back,
+            figures=rendered, levels=[(lv, level_colour(lv)) for lv in
+                                      range(1, run.config.packing.levels + 1)],
+        )
+        path.write_text(html, encoding="utf-8")
+
+    atomic_write(pdf_path, write_pdf)
+    atomic_write(html_path, write_html)
+    return [html_path, pdf_path]

@@ -1,0 +1,165 @@
+"""The report's figures in order, each with its title and the caption that explains it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from matplotlib.figure import FigureBase
+
+from ...sim.accumulator import TIME_BIN_MS
+from .. import figures
+from ..figures import PARAM_LABELS, setting_label
+from ..folder import SavedRun
+from .example import Example, Transits
+from .tables import _swept_name
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    id: str
+    title: str
+    caption: str
+    draw: Callable[[FigureBase | None], FigureBase]  # into a given (sub)figure, or a new one
+
+
+def _drawn_note(drawn: int, total: int, what: str) -> str:
+    if drawn >= total:
+        return ""
+    return (f" For legibility {drawn} of the {total} {what} are drawn, evenly spaced by UAV "
+            f"id (a deterministic subset).")
+
+
+def figure_specs(run: SavedRun, example: Example,
+                 transits: Transits | None = None) -> list[FigureSpec]:
+    packing, vehicle = run.model.packing, run.config.vehicle
+    headline = run.headline
+    label = setting_label(headline["params"])
+    name = _swept_name(run.config)
+    sweep_points = run.sweep or [headline]
+    param = run.config.sweep.param if run.config.sweep else f"failures.{name}"
+    n = packing.n_leaves
+    timed_curves = run.config.sweep is not None and all("recovery_time" in p for p in sweep_points)
+    specs = [
+        FigureSpec(
+            "fig-deployment", "Deployment map",
+            f"The area (black outline) packed with squares of every level, each level in its "
+            f"own colour, and the {n} level-1 loiter circles of radius r_min = "
+            f"{vehicle.min_loiter_radius:g} m, one UAV per deployed leaf (the paper's Fig. 4a).",
+            lambda fig: figures.deployment_map(packing, vehicle, fig=fig)),
+        FigureSpec(
+            "fig-scenario", "Example scenario",
+            f"One failure scenario through the recovery rules, {example.why}: (a) the initial "
+            f"fleet, (b) the failed UAVs, (c) the promoted and lent UAVs with their new loiter "
+            f"circles (arrows from where each UAV was), (d) the final layout by level (the "
+            f"paper's Fig. 4a-d).",
+            lambda fig: figures.scenario_panels(packing, vehicle, example.scenario, fig=fig)),
+        FigureSpec(
+            "fig-resilience", "Resilience curves",
+            f"Against {PARAM_LABELS.get(name, name)}: the share of trials in which the rules "
+            f"restore full coverage, with its 95 % Wilson interval band; the mean number of "
+            f"UAVs at each level (stacked, failed UAVs on top); the QoC loss, median with the "
+            f"band holding 5-95 % of trials" + (
+                "; the recovery time (latest arrival, SPEC 6), its mean and the time 95 % of "
+                "trials stay within." if timed_curves else ".") + (
+                "" if run.config.sweep else " This run has no sweep, so the one setting is "
+                "drawn as points with interval bars."),
+            lambda fig: figures.resilience_curves(sweep_points, param, n, headline=headline,
+                                                  fig=fig)),
+        FigureSpec(
+            "fig-levels", "Altitude levels at the headline",
+            f"At the headline setting ({label}): the share of trials by the highest level "
+            f"any UAV had to use, and the mean number of UAVs per level (bars: one standard "
+            f"deviation over trials).",
+            lambda fig: figures.level_distribution(run.points[0], fig=fig)),
+        FigureSpec(
+            "fig-qoc", "Quality-of-coverage loss",
+            f"At the headline setting ({label}): the distribution of the QoC loss over trials "
+            f"(median and 5 % / 95 % marked) and, where some trial leaves part of the area "
+            f"uncovered, the distribution of the covered fraction; otherwise the cumulative "
+            f"distribution of the QoC loss.",
+            lambda fig: figures.qoc_distribution(run.points[0], fig=fig)),
+        FigureSpec(
+            "fig-criticality", "Criticality map",
+            f"At the headline setting ({label}): per leaf, the share of trials that left it "
+            f"uncovered and the share that served it only from level 2 or above (its own UAV "
+            f"failed or moved up), drawn over the area.",
+            lambda fig: figures.criticality_map(packing, run.points[0], fig=fig)),
+        FigureSpec(
+            "fig-convergence", "Convergence",
+            f"At the headline setting ({label}): the running success estimate after each "
+            f"chunk of trials with its 95 % Wilson interval (log trial axis); the shaded "
+            f"envelope is the interval the final rate would have at each number of trials.",
+            lambda fig: figures.convergence(run.points[0], fig=fig)),
+    ]
+    if transits is not None:
+        _add_transit_specs(specs, run, transits)
+    return specs
+
+
+def _add_transit_specs(specs: list[FigureSpec], run: SavedRun, transits: Transits) -> None:
+    """The SPEC 6 figures, each after the figure it belongs with."""
+    packing, m = run.model.packing, transits.motion
+    label = setting_label(run.headline["params"])
+    flights, paths = transits.example, transits.example_paths
+    later = []
+    if transits.deployment is not None:
+        d, b = transits.deployment, transits.base
+        last = figures.longest_flight(d)
+        later.append(("fig-deployment", FigureSpec(
+            "fig-deployment-paths", "Deployment from the base",
+            f"The initial deployment (SPEC 6): every UAV takes off from the base at ({b.x:g}, "
+            f"{b.y:g}) m, heading {math.degrees(b.heading) % 360:.0f}°, at ground level, and "
+            f"flies one Dubins airplane path to its leaf's level-1 circle at h_1 = "
+            f"{m.altitude[0]:g} m, joining level 1 in phase. Ground tracks are coloured by "
+            f"arrival time; the last to arrive (UAV {last.uav}) is outlined. The fleet is fully "
+            f"deployed after {d.recovery_time:.2f} s, having flown {d.distance / 1000:,.1f} km "
+            f"in all." + _drawn_note(len(transits.deployment_paths.flights), len(d.flights),
+                                     "paths"),
+            lambda fig: figures.deployment_paths(packing, m, d, b, paths=transits.deployment_paths,
+                                                 fig=fig))))
+    if flights.flights:
+        detail = figures.longest_flight(flights)
+        psi = flights.phases[detail.level]
+        drawn = figures.flight_paths(m, [detail])
+        turns = int(drawn.helix_turns[0])
+        pieces = ([f"{turns} helix turn{'s' if turns != 1 else ''} (H)"] if turns else []) + (
+            ["an extra arc (E)"] if drawn.pieces[0, [1, 5]].sum() > 0 else [])
+        later.append(("fig-scenario", FigureSpec(
+            "fig-transitions", "Transitions between levels",
+            f"The example scenario's transitions (the paper's Fig. 5), with level 1 at phase "
+            f"φ0 = {math.degrees(flights.failure_phase) % 360:.1f}° at the failures (the phase "
+            f"the Monte Carlo drew for trial {transits.trial}): each mover's shortest Dubins "
+            f"airplane path from its break-off pose on its level-1 circle (at h_1) to its "
+            f"join-in pose on its destination circle (dashed, at that level's altitude), "
+            f"coloured by destination level. The last arrives after "
+            f"{flights.recovery_time:.2f} s, the recovery time of this scenario; together the "
+            f"movers fly {flights.distance:,.0f} m."
+            + _drawn_note(len(paths.flights), len(flights.flights), "movers"),
+            lambda fig: figures.transition_paths(packing, m, flights, paths=paths, fig=fig))))
+        later.append(("fig-transitions", FigureSpec(
+            "fig-transition-detail", "One transition, piece by piece",
+            f"The example's last mover to arrive, UAV {detail.uav}, to level {detail.level} "
+            f"(the paper's Fig. 2). Left, in plan view: break-off (square) and join-in (star) "
+            f"with their headings; the pieces in flight order, their boundaries ticked: "
+            + "".join(f"{p}, " for p in pieces) + f"the segments of the 2-D Dubins word "
+            f"{detail.word} (1-3; L a left turn, S straight, R a right turn); the destination "
+            f"circle (dashed) and the slot the UAV joins, at the level's phase reference "
+            f"ψ = {math.degrees(psi) % 360:.1f}° at t = 0 (open circle) and moving with the "
+            f"level (shaded) until the UAV meets it at T = {detail.arrival:.2f} s. Right: the "
+            f"altitude against horizontal distance, flown at one flight-path angle "
+            f"({detail.case}-altitude case). The drawn path is the shortest, of length D; the "
+            f"slack v T - D ({max(detail.length - detail.min_length, 0.0):.1f} m here) is "
+            f"flown off as the transitions table explains.",
+            lambda fig: figures.transition_detail(m, flights, uav=detail.uav, fig=fig))))
+    later.append(("fig-qoc", FigureSpec(
+        "fig-recovery-time", "Recovery time",
+        f"At the headline setting ({label}): the recovery time of each trial, the latest arrival "
+        f"of its movers on their destination circles (SPEC 6), binned by {TIME_BIN_MS} ms and "
+        f"grouped for display, with the median, the time 95 % of trials stay within and the "
+        f"mean marked (the headline table's values); right, its cumulative distribution.",
+        lambda fig: figures.recovery_time_distribution(run.points[0], fig=fig))))
+    for after, spec in later:
+        k = next(i for i, s in enumerate(specs) if s.id == after)
+        specs.insert(k + 1, spec)

@@ -1,0 +1,122 @@
+"""The report's example: one scenario of the run's own trials, and its flights (SPEC 6)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ... import reference
+from ...config import Base
+from ...sim.model import Model
+from ...sim.scenario import Move, Scenario
+from ...sim.simulator import Simulator, sample_failures
+from ...transits.flights import Flights, default_base, scenario_flights, trial_phase
+from ...transits.motion import Motion
+from .. import figures
+from ..figures import FlightPaths, setting_label
+from ..folder import SavedRun
+
+#: Trials of a setting searched for the example scenario (see :func:`example_scenario`).
+EXAMPLE_TRIALS = 32
+
+
+#: Above this fleet size the report leaves the deployment paths out: the arrival search from
+#: the base for every UAV takes minutes for the 50,000 UAVs of configs/large.yaml.
+DEPLOYMENT_MAX_UAVS = 5000
+
+
+@dataclass(frozen=True)
+class Example:
+    scenario: Scenario
+    params: dict
+    trial: int
+    why: str
+
+
+@dataclass(frozen=True)
+class Transits:
+    """SPEC 6 as the report shows it: the example's flights and the initial deployment."""
+
+    motion: Motion
+    trial: int  # the example's Monte-Carlo trial
+    example: Flights  # the example scenario's movers, at that trial's failure phase
+    example_paths: FlightPaths  # the ones drawn (at most figures.MAX_PATHS)
+    base: Base
+    deployment: Flights | None  # None above DEPLOYMENT_MAX_UAVS
+    deployment_paths: FlightPaths | None
+
+
+def example_scenario(model: Model) -> Example:
+    """A deterministic, informative scenario: among trials 0..31 of the headline setting (the
+    failures the Monte Carlo drew), the first whose recovery uses the most kinds of move.
+
+    When none of those trials loses a UAV (k = 0, p = 0), the sweep settings are tried in
+    order. The rules are applied by the plain-Python reference implementation, which the
+    tests hold equal to the engine: for a few dozen scenarios it is much quicker than
+    compiling the engine.
+    """
+    config = model.config
+    simulator = Simulator(model)
+    candidates = [(0, "headline")] + [(k, "sweep") for k in range(1, len(simulator.points))]
+    chosen = None
+    for index, role in candidates:
+        masks = sample_failures(simulator, range(EXAMPLE_TRIALS), config.run.seed, index=index)
+        outcomes = [reference.recover(model.packing, np.nonzero(m)[0].tolist()) for m in masks]
+        if not any(o.failed for o in outcomes):
+            continue
+        kinds = [len({m.kind for m in o.moves}) for o in outcomes]
+        trial = int(np.argmax(kinds))
+        chosen = (index, role, trial, outcomes[trial])
+        break
+    if chosen is None:
+        params = simulator.points[0].model_dump()
+        why = (f"trial 0 of the headline setting ({setting_label(params)}); no setting of this "
+               f"run loses a UAV in its trials 0-{EXAMPLE_TRIALS - 1}")
+        return Example(_as_scenario(reference.recover(model.packing, [])), params, 0, why)
+    index, role, trial, outcome = chosen
+    params = simulator.points[index].model_dump()
+    if role == "headline":
+        why = (f"trial {trial} of the headline setting ({setting_label(params)}), the first "
+               f"of its trials 0-{EXAMPLE_TRIALS - 1} whose recovery uses the most kinds of move")
+    else:
+        why = (f"trial {trial} of the sweep setting {setting_label(params)} (the headline "
+               f"setting loses no UAV in its trials 0-{EXAMPLE_TRIALS - 1})")
+    return Example(_as_scenario(outcome), params, trial, why)
+
+
+def _as_scenario(outcome) -> Scenario:
+    moves = [Move(m.uav, m.kind, m.from_level, tuple(m.from_cell), m.to_level, tuple(m.to_cell))
+             for m in outcome.moves]
+    return Scenario(
+        failed=list(outcome.failed),
+        level=list(outcome.level),
+        cell=[None if c is None else tuple(c) for c in outcome.cell],
+        moves=moves,
+        success=bool(outcome.success),
+        coverage=float(outcome.coverage),
+        qoc=float(outcome.qoc),
+        uncovered=list(outcome.uncovered),
+        levels=dict(outcome.levels),
+    )
+
+
+def transits(run: SavedRun, example: Example) -> Transits | None:
+    """The example's flights (at the failure phase its Monte-Carlo trial drew) and the
+    deployment from the base; None when the run has no transitions (disabled, or one level)."""
+    model = run.model
+    if not (model.timed and "recovery_time" in run.headline):
+        return None
+    motion = model.motion
+    phase = trial_phase(motion, run.config.run.seed, example.trial)
+    s = example.scenario
+    flights = scenario_flights(motion, model.packing, s.level, s.cell, phase)
+    drawn = [flights.flights[i] for i in figures.subset(len(flights.flights))]
+    base = default_base(run.config)
+    deployment = paths = None
+    if model.packing.n_leaves <= DEPLOYMENT_MAX_UAVS:
+        deployment = model.deployment()
+        paths = figures.flight_paths(
+            motion, [deployment.flights[i] for i in figures.subset(len(deployment.flights))])
+    return Transits(motion, example.trial, flights, figures.flight_paths(motion, drawn), base,
+                    deployment, paths)

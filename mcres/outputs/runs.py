@@ -1,0 +1,22 @@
+"""The main job's last step: a simulated run into its folder, with its report, swapped in whole."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..sim.simulate import RunResult
+from ..util.files import staged_folder
+from .folder import write_folder
+from .report import write_report
+
+
+def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
+    """Write the run folder (:mod:`mcres.outputs.folder`) and, unless ``report`` is False, its
+    report, into a hidden sibling that is swapped in for ``out_dir`` only once complete (an
+    interrupted run never leaves a folder that looks finished); returns ``out_dir``."""
+    out_dir = Path(out_dir)
+    with staged_folder(out_dir) as staging:
+        write_folder(result, staging)
+        if report:
+            write_report(staging)
+    return out_dir

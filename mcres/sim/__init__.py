@@ -1,0 +1,3 @@
+"""Simulation: the model, the Monte-Carlo driver, accumulators, statistics, one scenario."""
+
+

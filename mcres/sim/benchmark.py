@@ -1,0 +1,140 @@
+"""``mcres bench``: engine throughput against the reference, a scaling table, Dubins speed.
+
+Timings are medians of repeated runs after a warm-up pass that compiles and builds the
+arrival rows its trials need; with transit times, the repeats alternate with the same trials
+run without them. Memory is the process's peak resident set size so far (``ru_maxrss``), so a
+flat column means the trial count does not grow memory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from .. import reference
+from ..config import Config
+from ..geometry.dubins import path_length
+from ..util.files import write_text
+from .model import Model
+from .simulator import Simulator, sample_failures
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
+
+
+def _seconds(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _median_seconds(fn, repeats: int) -> float:
+    return statistics.median(_seconds(fn) for _ in range(repeats))
+
+
+def dubins_seconds(pairs: int = 1_000_000, repeats: int = 3) -> float:
+    """Median seconds of one jitted call of ``path_length`` on ``pairs`` random pose pairs."""
+    rng = np.random.default_rng(0)
+    q0 = jnp.asarray(rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (pairs, 3)), jnp.float32)
+    q1 = jnp.asarray(rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (pairs, 3)), jnp.float32)
+    fn = jax.jit(path_length)
+    jax.block_until_ready(fn(q0, q1, 70.0))
+    return _median_seconds(lambda: jax.block_until_ready(fn(q0, q1, 70.0)), repeats)
+
+
+def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None = None,
+          reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
+          devices: list | None = None) -> dict:
+    """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
+    config = config.with_run(trials=trials)  # the chunk a run of this many trials gets
+    model = Model(config)
+    simulator = Simulator(model, chunk_size=chunk_size, devices=devices)
+    seed = config.run.seed
+    key = jax.random.key(seed)
+    t0 = time.perf_counter()
+    jax.block_until_ready(simulator.chunk(key, 0, trials))
+    compile_s = time.perf_counter() - t0
+    # Warm-up: one whole pass, so the arrival rows its trials need are built (once per
+    # config, like the compile) before anything is timed.
+    first_pass_s = _seconds(lambda: simulator.run_point(0, trials, seed))
+    runs = {"engine": lambda: simulator.run_point(0, trials, seed)}
+    transit = {}
+    if simulator.classes is not None:
+        # The same trials without transit times: what the transitions cost.
+        rules_config = config.model_copy(update={
+            "transitions": config.transitions.model_copy(update={"enabled": False})})
+        rules = Simulator(Model(rules_config), chunk_size=chunk_size, devices=devices)
+        rules.run_point(0, trials, seed)
+        runs["rules"] = lambda: rules.run_point(0, trials, seed)
+    # Interleaved repeats: a machine whose speed drifts affects both alike.
+    seconds = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            seconds[name].append(_seconds(run))
+    engine = trials / statistics.median(seconds["engine"])
+    if "rules" in runs:
+        transit = {"rules_only_trials_per_s": round(trials / statistics.median(seconds["rules"]), 1),
+                   "transit_classes": simulator.classes.count,
+                   "transit_rows": simulator.classes.rows_built,
+                   "transit_tables_s": round(simulator.classes.build_seconds, 3)}
+
+    ref = None
+    if reference_sample:
+        masks = sample_failures(simulator, range(reference_sample), seed)
+        t0 = time.perf_counter()
+        for mask in masks:
+            reference.recover(model.packing, mask.nonzero()[0].tolist())
+        ref = len(masks) / (time.perf_counter() - t0)
+
+    rows = []
+    for count in scaling:
+        seconds = _median_seconds(lambda n=count: simulator.run_point(0, n, seed),
+                                  1 if count > trials else repeats)
+        rows.append({"leaves": model.packing.n_leaves, "trials": count, "seconds": round(seconds, 3),
+                     "trials_per_s": round(count / seconds, 1),
+                     "leaf_trials_per_s": round(count * model.packing.n_leaves / seconds),
+                     "peak_rss_mb": round(_peak_mb(), 1)})
+    line = {
+        "engine_trials_per_s": round(engine, 1),
+        "reference_trials_per_s": float(f"{ref:.4g}") if ref else None,
+        "speedup": round(engine / ref, 1) if ref else None,
+        "compile_s": round(compile_s, 3),
+        "first_pass_s": round(first_pass_s, 3),
+        **transit,
+        "leaves": model.packing.n_leaves,
+        "trials": trials,
+        "repeats": repeats,
+        "chunk_size": simulator.chunk_size,
+        "leaf_trials_per_s": round(engine * model.packing.n_leaves),
+        "peak_rss_mb": round(_peak_mb(), 1),
+        "backend": jax.default_backend(),
+        "devices": len(devices) if devices else 1,
+        "cpus": os.cpu_count(),
+    }
+    if dubins_pairs:
+        seconds = dubins_seconds(dubins_pairs)
+        line["dubins_pairs"] = dubins_pairs
+        line["dubins_s"] = round(seconds, 4)
+        line["dubins_pairs_per_s"] = round(dubins_pairs / seconds)
+    return {"line": line, "scaling": rows}
+
+
+def write_bench(result: dict, name: str, folder: Path = Path("reports/bench")) -> list[Path]:
+    """``<name>.json`` (the line and the rows) and ``<name>_scaling.csv``, written atomically."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for path, text in [(folder / f"{name}.json", json.dumps(result, indent=2) + "\n"),
+                       (folder / f"{name}_scaling.csv",
+                        pd.DataFrame(result["scaling"]).to_csv(index=False))]:
+        paths.append(write_text(path, text))
+    return paths

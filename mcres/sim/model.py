@@ -1,0 +1,81 @@
+"""A config made ready to run: its packing, engine tables and motion, built once and reused.
+
+Every entry point (the simulator, a scenario, the report) starts from a :class:`Model`; a
+notebook builds one and calls :func:`mcres.scenario` or :func:`mcres.simulate` on it as often
+as it likes without packing or compiling again.
+"""
+
+from __future__ import annotations
+
+import copy
+from functools import cached_property
+
+import jax
+import numpy as np
+
+from ..config import Config, ConfigError
+from ..engine.rules import recover
+from ..engine.tables import Tables, build_tables
+from ..geometry.packing import Packing, build_packing
+from ..transits.flights import Flights, default_base, deployment
+from ..transits.motion import Motion
+
+
+class Model:
+    """A config with its packing, engine tables and motion, built once; the API's working object.
+
+    ``recover_traced`` (the rules with their per-move records, jitted and vmapped over failed
+    sets) is compiled on first use and kept, so repeated scenarios cost no new trace.
+    """
+
+    def __init__(self, config: Config):
+        self.config = config
+        self.packing: Packing = build_packing(config)
+        self.tables: Tables = build_tables(self.packing)
+
+    def with_run(self, **overrides) -> "Model":
+        """This model with ``run`` fields replaced (:meth:`Config.with_run`): the packing,
+        tables and compiled rules are shared, since ``run`` changes none of them."""
+        config = self.config.with_run(**overrides)
+        if config is self.config:
+            return self
+        other = copy.copy(self)
+        other.config = config
+        return other
+
+    @staticmethod
+    def pack(config: Config) -> Packing:
+        """The packing alone (host, shapely), without the engine tables."""
+        return build_packing(config)
+
+    def failed_mask(self, failed) -> np.ndarray:
+        """A bool mask over UAV ids from a list of ids; ConfigError (``--fail``) if one is out
+        of range or listed twice."""
+        n = self.packing.n_leaves
+        ids = [int(u) for u in failed]
+        for u in ids:
+            if not 0 <= u < n:
+                raise ConfigError("--fail", f"UAV id {u} is out of range 0..{n - 1}")
+        if len(set(ids)) != len(ids):
+            raise ConfigError("--fail", "a UAV id is listed twice")
+        mask = np.zeros(n, dtype=bool)
+        mask[ids] = True
+        return mask
+
+    @cached_property
+    def recover_traced(self):
+        """``(tables, masks (B, n)) -> (Outcome, Trace)``, batched and jitted."""
+        return jax.jit(jax.vmap(recover, in_axes=(None, 0)))
+
+    @cached_property
+    def motion(self) -> Motion:
+        """What the transitions depend on (:class:`mcres.transits.motion.Motion`)."""
+        return Motion.of(self.config, self.packing.leaf_side)
+
+    @property
+    def timed(self) -> bool:
+        return self.config.timed
+
+    def deployment(self) -> Flights:
+        """The initial deployment from the base (:func:`mcres.transits.flights.deployment`)."""
+        return deployment(self.motion, self.packing, default_base(self.config))

@@ -1,0 +1,131 @@
+"""``simulate``: every point of a config, headline first, then the sweep (SPEC 5)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import pandas as pd
+
+from .. import __version__
+from ..config import Config, ConfigError
+from .accumulator import Accumulator, Point
+from .checkpoint import Checkpoint
+from .distributed import run_distributed
+from .model import Model
+from .simulator import Simulator, point_params
+from .summary import point_summary, summary_frame
+
+
+@dataclass
+class RunResult:
+    config: Config
+    model: Model
+    points: list[Point]
+    provenance: dict
+
+    def summary(self) -> dict:
+        total = self.model.tables.total_weight
+        return {
+            "points": [point_summary(p.params, p.acc, total) for p in self.points],
+            "provenance": self.provenance,
+        }
+
+    def frame(self) -> pd.DataFrame:
+        """A row per point, nested estimates flattened to dotted column names."""
+        return summary_frame(self.summary())
+
+
+def simulate(config: Config | Model, trials: int | None = None, seed: int | None = None,
+             chunk_size: int | None = None, progress: bool = False,
+             checkpoint: Path | None = None, resume: bool = False,
+             checkpoint_every: float = 5.0, devices: list | None = None) -> RunResult:
+    """Run every point of ``config`` (headline first, then the sweep) and return the totals.
+
+    ``config`` may be a :class:`Model`, whose packing and tables are then reused.
+
+    With ``checkpoint``, the totals are saved there every ``checkpoint_every`` seconds and on
+    Ctrl-C; ``resume`` continues from that file. Trials are keyed by index and the chunks
+    keep their boundaries, so a resumed run ends with exactly the totals of an uninterrupted
+    one. ``devices`` shards each chunk over those local devices. Under
+    ``jax.distributed`` (several processes), each process runs a contiguous, chunk-aligned
+    slice of the trial indices and every process returns the merged totals.
+    """
+    run = dict(trials=trials, seed=seed, chunk_size=chunk_size)
+    model = config.with_run(**run) if isinstance(config, Model) else Model(config.with_run(**run))
+    config = model.config
+    simulator = Simulator(model, devices=devices)
+    if jax.process_count() > 1:
+        if checkpoint is not None or resume:
+            raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
+        start = time.perf_counter()
+        points = run_distributed(config, model, simulator)
+        wall = time.perf_counter() - start
+        provenance = _provenance(config, model, simulator, wall,
+                                 config.run.trials * len(points), 0)
+        return RunResult(config, model, points, provenance)
+    tables = model.tables
+    points = [Point(point_params(p), Accumulator(tables.levels, tables.n)) for p in simulator.points]
+    saver = Checkpoint(checkpoint, config, simulator.chunk_size) if checkpoint else None
+    if resume and saver is not None:
+        points = saver.load() or points
+    total = config.run.trials * len(points)
+    done = sum(p.acc.trials for p in points)
+    bar = _progress_bar(total, done) if progress else None
+    last_save = time.monotonic()
+
+    def after_chunk(valid: int) -> None:
+        nonlocal last_save
+        if bar is not None:
+            bar.update(valid)
+        if saver is not None and time.monotonic() - last_save >= checkpoint_every:
+            saver.save(points)
+            last_save = time.monotonic()
+
+    start = time.perf_counter()
+    try:
+        for k, point in enumerate(points):
+            simulator.run_point(k, config.run.trials, config.run.seed, after_chunk, acc=point.acc)
+    except KeyboardInterrupt:
+        if saver is not None:
+            saver.save(points)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - start
+    provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0)
+    return RunResult(config, model, points, provenance)
+
+
+def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
+                trials_run: int, resumed_from: int) -> dict:
+    return {
+        "mcres": __version__,
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "processes": jax.process_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "seed": config.run.seed,
+        "trials": config.run.trials,
+        "chunk_size": simulator.chunk_size,
+        "leaves": model.packing.n_leaves,
+        "resumed_from_trials": resumed_from,
+        "wall_s": round(wall, 3),
+        "compile_s": round(simulator.compile_s or 0.0, 3),
+        "trials_per_s": round(trials_run / wall, 1) if wall > 0 else None,
+    }
+
+
+def _progress_bar(total: int, done: int = 0):
+    from tqdm import tqdm
+
+    # disable=None: a bar on a terminal, silence in pipes and CI logs.
+    return tqdm(total=total, initial=done, unit="trial", unit_scale=True, disable=None, leave=False)

@@ -1,0 +1,164 @@
+"""The Monte-Carlo driver (SPEC 5): trial keys, chunks, streaming accumulators, sweeps.
+
+Trial ``t`` uses ``fold_in(key(seed), t)`` at every sweep point, so the points share their
+random numbers (smoother curves) and nothing depends on the chunk size. Each chunk is one call
+of a function jitted once per packing and model; it returns per-trial integers that the host
+folds into fixed-size accumulators, so memory does not grow with the number of trials.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Iterable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ..config import ConfigError, KOfN
+from ..engine.chunk import chunk_for_memory, run_chunk
+from ..engine.failures import build_failure_tables, sampler
+from ..engine.strategy import Strategy
+from ..transits.classes import ClassTables, build_mover_tables
+from ..transits.times import codes_times
+from .accumulator import Accumulator
+from .model import Model
+
+
+class Simulator:
+    """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
+
+    def __init__(self, model: Model, chunk_size: int | None = None, devices: list | None = None,
+                 strategy: Strategy | None = None):
+        """``devices``: local devices to shard each chunk over; ``strategy``: how trials are
+        laid out (default :meth:`Strategy.choose` for the tables)."""
+        self.model = model
+        config = model.config
+        # A big area must not take a chunk that outgrows the memory it may use.
+        self.chunk_size = min(chunk_size or config.run.chunk_size,
+                              chunk_for_memory(model.tables, config.run.memory_mb))
+        if chunk_size is None:
+            # Even chunks: the fewest that hold the run, each rounded up to a multiple of 256,
+            # so 10,000 trials run as two chunks of 5,120, not two of 8,192.
+            chunks = -(-config.run.trials // self.chunk_size)
+            even = -(-config.run.trials // chunks)
+            self.chunk_size = min(self.chunk_size, -(-even // 256) * 256)
+        self.sharding = self.mesh = self._replicated = None
+        self.strategy = strategy or Strategy.choose(model.tables)
+        if devices is not None and len(devices) > 1:
+            # Shard the trial axis over a 1-D mesh; every device gets an equal slice.
+            self.mesh = Mesh(np.asarray(devices), ("trials",))
+            self.sharding = NamedSharding(self.mesh, PartitionSpec("trials"))
+            self.chunk_size = -(-self.chunk_size // len(devices)) * len(devices)
+        n = model.packing.n_leaves
+        self.points = config.failure_points()
+        for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
+            if isinstance(p, KOfN) and p.k > n:
+                raise ConfigError(where, f"k = {p.k} is above the fleet size {n}")
+        self.fail, self.params = sampler(self.points, n)
+        self.ftables = build_failure_tables(model.packing)
+        self.compile_s = None
+        self.classes = self.movers = None
+        self.timing = {}  # the transit times' static options (see run_chunk)
+        if model.timed:
+            self.movers = build_mover_tables(model.packing, model.tables)
+            self.classes = ClassTables(model.motion, model.packing.levels,
+                                       view=self.strategy.arrival_view)
+            motion = model.motion
+            self.timing = dict(phase_grid=motion.phase_grid,
+                               random_phase=motion.failure_phase is None, speed=motion.speed)
+        self.tables = model.tables
+        if self.mesh is not None:
+            # Every device holds its own copy of the tables, made once: arrays on one device
+            # would be copied to the others at every call.
+            replicated = NamedSharding(self.mesh, PartitionSpec())
+            self.tables, self.ftables, self.params, self.movers = jax.device_put(
+                (self.tables, self.ftables, self.params, self.movers), replicated)
+            self._replicated = replicated
+
+    def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
+        """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
+        return self._complete(self._launch(key, start, trials, index))
+
+    def _launch(self, key: jax.Array, start: int, trials: int, index: int):
+        """:meth:`chunk`'s engine call, dispatched and not waited for."""
+        trial_index = jax.device_put(np.arange(start, start + self.chunk_size, dtype=np.int32),
+                                     self.sharding)
+        arrivals = self.classes.device(self._replicated, view=True) if self.classes else None
+        key, limit = jax.device_put((key, np.int32(trials)), self._replicated)
+        return run_chunk(self.tables, self.ftables, self.params[index], key, trial_index, limit,
+                         self.movers, arrivals, fail=self.fail, mesh=self.mesh,
+                         strategy=self.strategy, **self.timing)
+
+    def _complete(self, launched):
+        """The rows of a launched chunk, with its transit times (which may wait for it)."""
+        rows, uncovered, high, timing = launched
+        if timing is not None:
+            times = self.transit_times(timing)
+            rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,
+                    "phase_index": timing["row"]}
+        return rows, uncovered, high
+
+    def transit_times(self, timing: dict):
+        """The chunk's recovery times and distances (the engine's, unless a class or row was
+        missing from the tables: then tabulate what the chunk met and look them up again)."""
+        times = timing["times"]
+        if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
+            codes, row = jax.device_get((timing["codes"], timing["row"]))
+            self.classes.fill(np.concatenate(codes, axis=1), row)
+            times = codes_times(*self.classes.device(self._replicated), timing["codes"],
+                                timing["row"], **self.timing)
+        return times
+
+    def run_point(self, index: int, trials: int, seed: int, progress=None,
+                  acc: Accumulator | None = None, first: int | None = None) -> Accumulator:
+        """Trials ``first .. trials-1`` of sweep point ``index`` (0 = the headline).
+
+        ``first`` defaults to ``acc.trials``: with ``acc``, the run continues it in place.
+        Trial ``t`` is ``fold_in(key(seed), t)`` whatever the chunking, so extending n trials
+        to 2n gives the totals of one run of 2n.
+        """
+        tables = self.model.tables
+        acc = acc if acc is not None else Accumulator(tables.levels, tables.n)
+        key = jax.random.key(seed)
+        first = acc.trials if first is None else first
+
+        def fold(start, out):
+            rows, uncovered, high = jax.device_get(self._complete(out))
+            valid = min(self.chunk_size, trials - start)
+            rows = {k: np.asarray(v)[:valid] for k, v in rows.items()}
+            acc.add(rows, np.asarray(uncovered, np.int64), np.asarray(high, np.int64),
+                    tables.total_weight)
+            if progress is not None:
+                progress(valid)
+
+        # Each chunk is dispatched before the previous one is folded on the host, so the
+        # devices do not wait while the host folds.
+        # A chunk dispatched before the previous one's missing arrival rows were built looks
+        # them up again when folded (a row does not depend on when it is built).
+        previous = None
+        for start in range(first, trials, self.chunk_size):
+            t0 = time.perf_counter()
+            out = self._launch(key, start, trials, index)
+            if self.compile_s is None:
+                jax.block_until_ready(out)
+                self.compile_s = time.perf_counter() - t0
+            if previous is not None:
+                fold(*previous)
+            previous = start, out
+        if previous is not None:
+            fold(*previous)
+        return acc
+
+
+def point_params(point) -> dict:
+    return point.model_dump()
+
+
+def sample_failures(simulator: Simulator, trials: Iterable[int], seed: int, index: int = 0) -> np.ndarray:
+    """The failed masks of the given trial indices, exactly as the Monte Carlo draws them."""
+    fail, params = simulator.fail, simulator.params[index]
+    key = jax.random.key(seed)
+    draw = jax.jit(jax.vmap(lambda t: fail(jax.random.fold_in(key, t), simulator.ftables, params)))
+    return np.asarray(draw(jnp.asarray(list(trials), dtype=jnp.int32)))

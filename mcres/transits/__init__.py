@@ -1,0 +1,3 @@
+"""Transitions between levels (SPEC 6): motion model, arrival tables, flights."""
+
+

@@ -1,0 +1,231 @@
+"""Mover classes and their arrival tables: what the engine needs to time a trial (SPEC 6).
+
+A mover's arrival depends only on its destination level, the offset from its leaf's centre
+to its destination's centre (a lattice vector of half leaf sides, odd in both coordinates),
+``phi_0`` and ``psi``. Turning the offset by a quarter turn and both phases by ``pi/2`` turns
+the whole picture, so every offset maps to one *class* with both coordinates positive. For
+each class a trial needs, the host tabulates ``T`` once over (``phi_0``, ``psi``): rows are the
+``phase_grid`` failure phases (random phase) or the four quarter turns of the fixed one, and
+columns the ``psi`` grid. Classes are tabulated lazily, the first time a chunk meets them, and
+a trial then costs only gathers: per level, the maximum of its movers' rows (duplicates of a
+class share a row and are dropped first), its argmin over ``psi``, and the movers' times there.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .motion import Motion, arrivals, break_off
+
+#: Bits of one offset coordinate in a class code (offsets stay below 5 * 2^(L-1) <= 640).
+_COORD_BITS = 12
+
+
+def quarter_turn(dx, dy):
+    """The quarter turn ``q`` and positive offset ``(cx, cy)`` with ``(dx, dy) = R^q (cx, cy)``.
+
+    ``R`` is the counter-clockwise quarter turn ``(x, y) -> (-y, x)``; ``dx, dy`` are odd, so
+    never zero, and exactly one ``q`` puts the offset in the positive quadrant. Works on numpy
+    and JAX integer arrays alike.
+    """
+    xp = jnp if isinstance(dx, jax.Array) else np
+    q = xp.where(dx > 0, xp.where(dy > 0, 0, 3), xp.where(dy > 0, 1, 2))
+    cx = xp.where(q == 0, dx, xp.where(q == 1, dy, xp.where(q == 2, -dx, -dy)))
+    cy = xp.where(q == 0, dy, xp.where(q == 1, -dx, xp.where(q == 2, -dy, dx)))
+    return q, cx, cy
+
+
+def encode(level, q, cx, cy):
+    """One int32 per mover: level, positive offset (half leaf sides) and quarter turn."""
+    return (((level << _COORD_BITS) + cx) << _COORD_BITS | cy) << 2 | q
+
+
+def decode(code):
+    """The inverse of :func:`encode`: ``(level, q, cx, cy)``."""
+    mask = (1 << _COORD_BITS) - 1
+    return code >> (2 + 2 * _COORD_BITS), code & 3, (code >> (2 + _COORD_BITS)) & mask, (code >> 2) & mask
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class MoverTables:
+    """Static arrays to find the movers in the engine's final occupant grids."""
+
+    pos: tuple  # per level l >= 2: (C_l,) flat quadtree-major index of every existing cell
+    cx: tuple  # per level l >= 2: (C_l,) int32 cell centres, half leaf sides from the origin
+    cy: tuple
+    leaf_x: jax.Array  # (n,) int32 leaf centres, half leaf sides
+    leaf_y: jax.Array
+    levels: int = field(metadata=dict(static=True))
+
+
+def build_mover_tables(packing, tables) -> MoverTables:
+    """Where every level-``l`` cell sits in the engine's grids, and its lattice centre."""
+    pos, cx, cy = [], [], []
+    for level in range(2, packing.levels + 1):
+        ij = packing.cells[level - 1]
+        cols = packing.grid_shape(level)[1]
+        to_quad = np.asarray(tables.to_quad[level - 1])
+        pos.append(jnp.asarray(to_quad[ij[:, 1] * cols + ij[:, 0]].astype(np.int32)))
+        scale = 2 ** (level - 1)
+        cx.append(jnp.asarray(((2 * ij[:, 0] + 1) * scale).astype(np.int32)))
+        cy.append(jnp.asarray(((2 * ij[:, 1] + 1) * scale).astype(np.int32)))
+    leaves = packing.cells[0]
+    return MoverTables(tuple(pos), tuple(cx), tuple(cy),
+                       jnp.asarray((2 * leaves[:, 0] + 1).astype(np.int32)),
+                       jnp.asarray((2 * leaves[:, 1] + 1).astype(np.int32)), packing.levels)
+
+
+def level_codes(mt: MoverTables, k: int, occupant: jax.Array) -> jax.Array:
+    """Level ``k + 2``: the class code of the UAV over each cell, -1 where none (one trial,
+    from that level's occupant grid)."""
+    uav = occupant.ravel()[mt.pos[k]].astype(jnp.int32)
+    safe = jnp.maximum(uav, 0)
+    q, cx, cy = quarter_turn(mt.cx[k] - mt.leaf_x[safe], mt.cy[k] - mt.leaf_y[safe])
+    return jnp.where(uav >= 0, encode(k + 2, q, cx, cy), -1)
+
+
+def offset_width(level: int) -> int:
+    """Values of ``(c - 1) // 2`` a positive offset coordinate ``c`` can take at ``level``.
+
+    A UAV's container at level ``l`` (the level-``l`` cell it is in) is its leaf's ancestor
+    shifted by at most 2 cells per axis: a lend shifts it by one cell at most once per level (a
+    cell that borrowed holds one UAV, so it cannot lend), and the shift of the level below
+    halves to at most one cell going up. The leaf centre lies within ``2^(l-1) - 1`` half leaf
+    sides of its ancestor's centre, so ``|offset| <= 5 * 2^(l-1) - 1`` half leaf sides.
+    """
+    return 5 * 2 ** (level - 2)
+
+
+def distinct_first(codes: jax.Array, level: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The distinct valid codes first (then -1), how many movers share each, and how many
+    distinct codes there are.
+
+    A level's codes come from a small key space (quarter turn and positive offset, see
+    :func:`offset_width`): where it is smaller than a sort of the level's cells would cost, a
+    histogram over it does the job (big areas); otherwise one sort and a scatter.
+    """
+    size = codes.shape[0]
+    width = offset_width(level)
+    keys = width * width * 4
+    if keys < size * max(1, size.bit_length()):
+        _, q, cx, cy = decode(jnp.maximum(codes, 0))
+        key = (((cx - 1) // 2) * width + (cy - 1) // 2) * 4 + q
+        many = jnp.zeros(keys, jnp.int32).at[jnp.where(codes >= 0, key, keys)].add(1, mode="drop")
+        k = np.arange(keys)
+        every = encode(level, k % 4, 2 * (k // 4 // width) + 1, 2 * (k // 4 % width) + 1)
+        present = many > 0
+        slot = jnp.where(present, jnp.cumsum(present) - 1, keys)
+        distinct = jnp.full(keys, -1, codes.dtype).at[slot].set(jnp.asarray(every, codes.dtype),
+                                                                 mode="drop")
+        return distinct, jnp.zeros(keys, jnp.int32).at[slot].set(many, mode="drop"), present.sum()
+    s = jnp.sort(codes)[::-1]  # valid codes (>= 0) first, equal codes adjacent
+    at = jnp.arange(size)
+    first = (s >= 0) & jnp.concatenate([jnp.ones(1, bool), s[1:] != s[:-1]])
+    # A run ends where the next one starts (or where the valid codes end).
+    end = jnp.where(first, at, jnp.where(s >= 0, size, (s >= 0).sum()))
+    next_start = jax.lax.cummin(jnp.concatenate([end[1:], jnp.full(1, (s >= 0).sum())]), reverse=True)
+    slot = jnp.where(first, jnp.cumsum(first) - 1, size)
+    distinct = jnp.full(size, -1, codes.dtype).at[slot].set(s, mode="drop")
+    count = jnp.zeros(size, jnp.int32).at[slot].set(next_start - at, mode="drop")
+    return distinct, count, first.sum()
+
+
+class ClassTables:
+    """Arrival rows of the (class, failure phase) pairs met so far, filled on demand (host),
+    with a device copy.
+
+    ``lookup[l - 2, (cx - 1) // 2, (cy - 1) // 2]`` is a class's index or -1; ``index[c, row]``
+    is the pool row holding class ``c``'s arrivals for start row ``row`` (see
+    :attr:`Motion.row_phases`), or -1; ``pool[k, m]`` is the arrival (s) for ``psi = 2 pi m /
+    N``, stored twice over along ``psi`` so that a quarter-turned row is one slice. Rows are
+    computed the first time a trial needs them, so a rare class costs only the rows its trials
+    use, and memory follows the rows used. A row depends on nothing but its class and failure
+    phase, so results do not depend on the order rows are met in.
+    """
+
+    def __init__(self, motion: Motion, levels: int, view: tuple[int, int] = (64, 4096)):
+        # (classes, pool rows) of the view the Monte-Carlo program reads: the tables start at
+        # this size and only grow, so the view keeps its shape and the program compiles once.
+        self.view = view
+        self.motion = motion
+        self.width = offset_width(max(levels, 2))  # the widest level's (see offset_width)
+        self.lookup = np.full((max(levels - 1, 1), self.width, self.width), -1, np.int32)
+        self.rows = len(motion.row_phases)
+        self.index = np.full((self.view[0], self.rows), -1, np.int32)
+        self.pool = np.zeros((self.view[1], 2 * motion.phase_grid), np.float32)
+        self.codes: list[int] = []  # a class code (quarter turn 0) per class index
+        self.rows_built = 0
+        self.build_seconds = 0.0
+        self._device = {}
+
+
+    @property
+    def count(self) -> int:
+        return len(self.codes)
+
+    def _class(self, code: int) -> int:
+        level, _, cx, cy = (int(v) for v in decode(code))
+        at = (level - 2, (cx - 1) // 2, (cy - 1) // 2)
+        if self.lookup[at] < 0:
+            if self.count == len(self.index):
+                self.index = np.concatenate([self.index, np.full_like(self.index, -1)])
+            self.lookup[at] = self.count
+            self.codes.append(code & ~3)
+        return int(self.lookup[at])
+
+    def row_of(self, code, row_base):
+        """The table row a mover with ``code`` reads in a trial whose phase index is ``row_base``."""
+        q = np.asarray(code) & 3
+        if self.motion.failure_phase is None:
+            return (np.asarray(row_base) - q * (self.motion.phase_grid // 4)) % self.motion.phase_grid
+        return q
+
+    def fill(self, codes: np.ndarray, row_base: np.ndarray) -> int:
+        """Compute the rows that movers ``codes`` (trials x movers, -1 none) need in trials
+        with phase indices ``row_base``; returns how many rows were new."""
+        t0 = time.perf_counter()
+        codes = np.asarray(codes).reshape(len(row_base), -1)
+        rows = self.row_of(codes, np.asarray(row_base)[:, None])
+        pairs = np.unique((codes.astype(np.int64) << 16 | rows)[codes >= 0])
+        todo = []
+        for pair in pairs.tolist():
+            c, row = self._class(pair >> 16), pair & 0xFFFF
+            if self.index[c, row] < 0:
+                todo.append((c, row))
+        if todo:
+            c, row = np.asarray(todo).T
+            level, _, cx, cy = decode(np.asarray(self.codes)[c])
+            offset = np.stack([cx, cy], axis=1) * self.motion.leaf_side / 2
+            start = break_off(self.motion, self.motion.row_phases[row])
+            first = self.rows_built
+            while first + len(todo) > len(self.pool):
+                self.pool = np.concatenate([self.pool, np.zeros_like(self.pool)])
+            slots = first + np.arange(len(todo))
+            for lv in np.unique(level):
+                at = level == lv
+                T, _, _ = arrivals(self.motion, start[at], offset[at], lv,
+                                   turns=self.motion.turns(int(lv)))
+                self.pool[slots[at]] = np.concatenate([T, T], axis=1)
+            self.index[c, row] = slots
+            self.rows_built += len(todo)
+            self._device = {}
+        self.build_seconds += time.perf_counter() - t0
+        return len(todo)
+
+    def device(self, where=None, view: bool = False):
+        """``(pool, index, lookup)`` as device arrays, put with sharding ``where`` (a replicated
+        one over the trial mesh: a copy on each device, else every call would ship them there
+        again). ``view``: only the first :attr:`view` classes and rows; a class or row past
+        them reads as missing."""
+        if view not in self._device:
+            arrays = (self.pool, self.index, self.lookup)
+            if view:
+                arrays = (self.pool[: self.view[1]], self.index[: self.view[0]], self.lookup)
+            self._device[view] = tuple(jax.device_put(x, where) for x in arrays)
+        return self._device[view]

@@ -1,0 +1,126 @@
+"""Flights described in the world frame: one scenario's movers, and the deployment (SPEC 6).
+
+Host code for people and figures (``mcres scenario``, the report), from the same arrival
+search as the engine's tables (:func:`mcres.transits.motion.arrivals`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..config import Base
+from ..engine.failures import failure_phase_index
+from ..geometry.airplane import CASES, airplane_path
+from ..geometry.dubins import WORDS
+from ..util.arrays import pad_rows, power_of_two
+from .motion import Motion, arrivals, break_off
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One UAV's transit, world frame (metres, seconds, radians)."""
+
+    uav: int
+    level: int  # destination level
+    arrival: float  # T
+    length: float  # flown: v T
+    min_length: float  # the Dubins airplane length to the join-in pose (<= v T)
+    break_off: tuple  # (x, y, z, heading)
+    join_in: tuple
+    word: str  # the 2-D Dubins word of the path
+    case: str  # low | medium | high
+
+
+@dataclass(frozen=True)
+class Flights:
+    failure_phase: float  # phase of level 1 at t = 0 (deployment: the base heading)
+    phases: dict  # destination level -> its phase reference psi_l, radians
+    flights: list  # of Flight, by uav
+    recovery_time: float  # the latest arrival, 0 without flights
+    distance: float  # sum of v T
+
+
+#: The airplane path of each flight, jitted (eager, its many small ops compile one by one).
+_airplane_path = jax.jit(airplane_path)
+
+
+def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np.ndarray,
+         uavs: list, origin_offset: np.ndarray, failure_phase: float) -> Flights:
+    """Choose each level's phase reference and describe every flight (host, world frame).
+
+    ``starts`` (B, 4) world break-off poses; ``ends_centre`` (B, 2) world destination centres;
+    the arrival search runs relative to ``origin_offset`` (B, 2), which keeps float32 exact
+    enough far from the grid origin.
+    """
+    if not uavs:
+        return Flights(failure_phase, {}, [], 0.0, 0.0)
+    local = starts.copy()
+    local[:, :2] -= origin_offset
+    T, length, join = arrivals(motion, local, ends_centre - origin_offset, levels)
+    N = motion.phase_grid
+    phases, pick = {}, np.zeros(len(uavs), np.int64)
+    for level in np.unique(levels):
+        at = levels == level
+        best = int(np.argmin(T[at].max(axis=0)))  # the first of the smallest latest arrivals
+        phases[int(level)] = 2 * np.pi * best / N
+        pick[at] = best
+    rows = np.arange(len(uavs))
+    t, d, theta = T[rows, pick], length[rows, pick], join[rows, pick]
+    radius = np.asarray(motion.radius)[levels - 1]
+    join_in = np.stack([ends_centre[:, 0] + radius * np.cos(theta),
+                        ends_centre[:, 1] + radius * np.sin(theta),
+                        np.asarray(motion.altitude)[levels - 1],
+                        np.mod(theta + np.pi / 2, 2 * np.pi)], axis=1)
+    local_join = join_in.copy()
+    local_join[:, :2] -= origin_offset
+    size = power_of_two(max(len(uavs), 8))  # few shapes, few compiles
+    path = _airplane_path(jnp.asarray(pad_rows(local, size), jnp.float32),
+                          jnp.asarray(pad_rows(local_join, size), jnp.float32),
+                          motion.turn_radius, motion.climb)
+    word, case = np.asarray(path.word)[: len(uavs)], np.asarray(path.case)[: len(uavs)]
+    flights = [Flight(int(u), int(levels[b]), float(t[b]), float(motion.speed * t[b]), float(d[b]),
+                      tuple(float(v) for v in starts[b]), tuple(float(v) for v in join_in[b]),
+                      WORDS[int(word[b])], CASES[int(case[b])]) for b, u in enumerate(uavs)]
+    return Flights(failure_phase, phases, flights, float(t.max()), float(motion.speed * t.sum()))
+
+
+def trial_phase(motion: Motion, seed: int, trial: int) -> float:
+    """Level 1's phase at the failures of Monte-Carlo trial ``trial`` (as the engine draws it)."""
+    if motion.failure_phase is not None:
+        return motion.failure_phase
+    key = jax.random.fold_in(jax.random.key(seed), trial)
+    index = int(failure_phase_index(key, motion.phase_grid))
+    return 2 * math.pi * index / motion.phase_grid
+
+
+def scenario_flights(motion: Motion, packing, level: list, cell: list, phi0: float) -> Flights:
+    """The transits of one scenario's movers (final ``level`` and ``cell`` per UAV, SPEC 6)."""
+    movers = [u for u, lv in enumerate(level) if lv >= 2]
+    leaf = packing.centers(1)
+    lv = np.asarray([level[u] for u in movers], dtype=np.int64)
+    dest = np.asarray([packing.origin + (np.asarray(cell[u]) + 0.5) * packing.side(level[u])
+                       for u in movers]).reshape(-1, 2)
+    starts = np.tile(break_off(motion, phi0), (len(movers), 1))
+    starts[:, :2] += leaf[movers]
+    return _fly(motion, starts, dest, lv, movers, leaf[movers], phi0)
+
+
+def deployment(motion: Motion, packing, base) -> Flights:
+    """Every UAV from the base pose (ground level) to its leaf's level-1 circle, in phase."""
+    n = packing.n_leaves
+    start = np.tile([base.x, base.y, 0.0, base.heading], (n, 1))
+    origin = np.tile([base.x, base.y], (n, 1))
+    return _fly(motion, start, packing.centers(1), np.ones(n, np.int64), list(range(n)), origin,
+                base.heading)
+
+
+def default_base(config):
+    """The config's base, or the area's south-west corner heading east."""
+    if config.base is not None:
+        return config.base
+    return Base(x=min(config.area.x), y=min(config.area.y), heading=0.0)

@@ -1,0 +1,20 @@
+"""Fixed shapes for jitted programs: pad a batch to a size, round sizes to powers of two.
+
+A jitted function compiles once per input shape, so callers with batches of any length pad
+them to a few fixed sizes; the padding repeats the last row, which keeps every value valid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def power_of_two(count: int) -> int:
+    """The smallest power of two ``>= count`` (1 for ``count <= 1``): few sizes, few compiles."""
+    return 1 << (max(count, 1) - 1).bit_length()
+
+
+def pad_rows(x: np.ndarray, size: int) -> np.ndarray:
+    """``x`` (at least one row) padded to ``size`` rows by repeating its last row."""
+    x = np.asarray(x)
+    return np.concatenate([x, np.repeat(x[-1:], size - len(x), axis=0)])
