@@ -23,6 +23,12 @@ def print_result(result: dict, paths: list) -> None:
         print(pd.DataFrame(result["scaling"]).to_string(index=False))
     if "dubins_s" in line:
         print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
+    for run in ("cold", "warm"):
+        if f"main_job_{run}_s" in line:
+            parts = ", ".join(f"{k.replace('_', ' ')} {v:.1f} s"
+                              for k, v in line[f"main_job_{run}_timings_s"].items())
+            print(f"main job, {run} cache: {line[f'main_job_{run}_s']:.1f} s wall, peak "
+                  f"{line[f'main_job_{run}_peak_rss_mb']:,.0f} MB ({parts})")
     for path in paths:
         print(f"wrote {path}")
     print(json.dumps(line))

@@ -11,10 +11,14 @@ import json
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 from .bench import print_result
 from .config import ConfigError, load_config
+
+#: When this process began running mcres (for the start-up time the main job reports).
+_STARTED = time.perf_counter()
 
 
 def _ids(text: str, field: str) -> list[int]:
@@ -96,6 +100,20 @@ def _use_every_core() -> None:
         pass
 
 
+def _prepare_jax(args, every_core: bool = False) -> Path | None:
+    """Once the config is known to be good: JAX's CPU devices (``every_core``) and the caches
+    in the user's cache folder (:mod:`mcres.util.cache`) unless ``--no-cache``; returns that
+    folder, or None."""
+    if every_core:
+        _use_every_core()
+    if args.no_cache:
+        return None
+    from .util.cache import cache_dir, enable_compilation_cache
+
+    enable_compilation_cache(cache_dir())
+    return cache_dir()
+
+
 def _devices(text: str | None):
     """``--devices N|all``: the local JAX devices to shard trials over.
 
@@ -121,8 +139,7 @@ def _devices(text: str | None):
 def cmd_run(args) -> int:
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
-    if args.coordinator is None:
-        _use_every_core()
+    cache = _prepare_jax(args, every_core=args.coordinator is None)
     from .outputs.runs import write_run
     from .sim.checkpoint import checkpoint_path
     from .sim.simulate import simulate
@@ -130,16 +147,19 @@ def cmd_run(args) -> int:
     writer = _start_processes(args)
     out = Path(args.out) if args.out else Path("reports") / config.name
     checkpoint = checkpoint_path(out) if args.num_processes is None else None
+    started = time.perf_counter()
     try:
         result = simulate(config, progress=not args.quiet and writer, checkpoint=checkpoint,
                           resume=args.resume, checkpoint_every=args.checkpoint_every,
-                          devices=_devices(args.devices))
+                          devices=_devices(args.devices), cache=cache)
     except KeyboardInterrupt:
         print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
               file=sys.stderr)
         return 130
     if not writer:
         return 0
+    result.provenance["timings_s"] = {"startup": round(started - _STARTED, 3),
+                                      **result.provenance["timings_s"]}
     write_run(result, out, report=not args.no_report)
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)  # the run is complete: nothing to resume
@@ -147,6 +167,8 @@ def cmd_run(args) -> int:
         _print_table(result)
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
               f"{result.provenance['wall_s']:.1f} s; results in {out}/")
+        print("time: " + ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds
+                                   in result.provenance["timings_s"].items()))
     return 0
 
 
@@ -184,6 +206,7 @@ def cmd_plan(args) -> int:
 
 def cmd_scenario(args) -> int:
     config = load_config(args.config)
+    _prepare_jax(args)
     from .sim.model import Model
     from .sim.scenario import scenario_document, scenarios
 
@@ -211,11 +234,12 @@ def cmd_scenario(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .outputs.report import write_report
-
     run_dir = Path(args.run_dir)
     if not (run_dir / "summary.json").is_file() or not (run_dir / "accumulators.npz").is_file():
         raise ConfigError(str(run_dir), "is not a run folder (no summary.json / accumulators.npz)")
+    _prepare_jax(args)
+    from .outputs.report import write_report
+
     paths = write_report(run_dir)
     for path in paths:
         print(path)
@@ -224,6 +248,7 @@ def cmd_report(args) -> int:
 
 def cmd_check(args) -> int:
     config = load_config(args.config)
+    _prepare_jax(args)
     from .outputs.gate import check, check_writable, format_table, write_junit
 
     if args.junit:
@@ -237,6 +262,12 @@ def cmd_check(args) -> int:
     else:
         print(format_table(result))
     return result.exit_code
+
+
+def _cache_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write the cache of compiled programs and arrival "
+                        "tables (default: $MCRES_CACHE_DIR, else ~/.cache/mcres)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -259,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coordinator", metavar="HOST:PORT", help="jax.distributed coordinator")
     p.add_argument("--num-processes", type=_positive, metavar="P")
     p.add_argument("--process-id", type=int, metavar="I")
+    _cache_flag(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("plan", help="the square packing")
@@ -275,10 +307,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="level 1's phase at the failures, radians (default: the config's "
                         "transitions.failure_phase, else 0)")
     p.add_argument("--json", action="store_true")
+    _cache_flag(p)
     p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("report", help="rebuild report.html and report.pdf of a run folder")
     p.add_argument("run_dir")
+    _cache_flag(p)
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("check", help="the CI gate: judge the config's expect: list "
@@ -294,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="look after doubling batches and stop once every expectation is "
                         "decided (error spent over the looks)")
     p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
+    _cache_flag(p)
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("bench", help="engine and reference throughput")
@@ -307,6 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dubins-pairs", type=int, default=1_000_000,
                    help="also time Dubins lengths of this many pose pairs (0: skip)")
     p.add_argument("--devices", metavar="N|all", help="shard trials over N local JAX devices")
+    p.add_argument("--main-job", type=_whole(0), default=0, metavar="TRIALS",
+                   help="also time `mcres run CONFIG --trials TRIALS` end to end, cold (empty "
+                        "cache) and warm, each in a fresh process (0: skip)")
     p.set_defaults(func=cmd_bench)
     return parser
 
@@ -317,10 +355,12 @@ def cmd_bench(args) -> int:
     if any(t < 1 for t in scaling):
         raise ConfigError("--scaling", "trial counts must be at least 1")
     _use_every_core()
-    from .sim.benchmark import bench, write_bench
+    from .sim.benchmark import bench, main_job_seconds, write_bench
 
     result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
                    scaling, args.dubins_pairs, _devices(args.devices))
+    if args.main_job:
+        result["line"].update(main_job_seconds(Path(args.config), args.main_job))
     print_result(result, write_bench(result, config.name))
     return 0
 

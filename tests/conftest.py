@@ -1,5 +1,6 @@
 """Shared fixtures: the project's configs, packed once per test session."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -8,6 +9,19 @@ from mcres.config import load_config
 from mcres.sim.model import Model
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_folder(tmp_path_factory):
+    """The command line's cache (compiled programs, arrival tables) in a folder of the test
+    session, never the user's; subprocesses inherit it."""
+    saved = os.environ.get("MCRES_CACHE_DIR")
+    os.environ["MCRES_CACHE_DIR"] = str(tmp_path_factory.mktemp("mcres-cache"))
+    yield
+    if saved is None:
+        os.environ.pop("MCRES_CACHE_DIR")
+    else:
+        os.environ["MCRES_CACHE_DIR"] = saved
 
 
 @pytest.fixture(scope="session")

@@ -348,7 +348,8 @@ def test_rerun_with_same_seed_gives_identical_files(uh_run, run_dir, tmp_path):
     folder is written without a report and ``write_report`` then rebuilds it from the saved
     files alone."""
     timings = {"created": "1999-12-31T23:59:59+00:00", "wall_s": 1234.5, "compile_s": 99.9,
-               "trials_per_s": 0.1, "resumed_from_trials": 100}
+               "trials_per_s": 0.1, "resumed_from_trials": 100,
+               "timings_s": {"startup": 9.9, "report": 0.1}, "peak_rss_mb": 1.0}
     assert set(timings) == set(VOLATILE_PROVENANCE)
     rerun = dataclasses.replace(uh_run, provenance={**uh_run.provenance, **timings})
     other = write_run(rerun, tmp_path / "uh", report=False)
@@ -357,7 +358,7 @@ def test_rerun_with_same_seed_gives_identical_files(uh_run, run_dir, tmp_path):
     assert paths == [other / "report.html", other / "report.pdf"]
     for name in ("report.html", "report.pdf"):
         assert (other / name).read_bytes() == (run_dir / name).read_bytes(), name
-    assert not [p.name for p in other.iterdir() if ".tmp-" in p.name]
+    assert not [p.name for p in other.iterdir() if ".partial-" in p.name]
 
 
 def test_report_leaves_out_run_dependent_provenance(html, run_dir):

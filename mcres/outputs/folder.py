@@ -52,8 +52,13 @@ def write_folder(result: RunResult, folder: Path) -> None:
     """Write a finished run's files into ``folder`` (a staging folder: see
     :func:`mcres.outputs.runs.write_run`)."""
     folder = Path(folder)
-    (folder / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
+    write_summary(result, folder)
     result.frame().to_csv(folder / "summary.csv", index=False)
     resolved = result.config.model_dump(mode="json", exclude_none=True)
     (folder / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     save_accumulators(folder / "accumulators.npz", result.points)
+
+
+def write_summary(result: RunResult, folder: Path) -> None:
+    """``summary.json``: the estimates of every point and the run's provenance."""
+    (Path(folder) / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import resource
+import time
 from pathlib import Path
 
 from ..sim.simulate import RunResult
 from ..util.files import staged_folder
-from .folder import write_folder
+from .folder import write_folder, write_summary
 from .report import write_report
 
 
@@ -18,5 +20,12 @@ def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
     with staged_folder(out_dir) as staging:
         write_folder(result, staging)
         if report:
+            start = time.perf_counter()
             write_report(staging)
+            timings = result.provenance.setdefault("timings_s", {})
+            timings["report"] = round(time.perf_counter() - start, 3)
+            # Linux gives the peak in KiB.
+            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            result.provenance["peak_rss_mb"] = round(peak, 1)
+            write_summary(result, staging)  # now with the report's time and the peak memory
     return out_dir

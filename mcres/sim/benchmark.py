@@ -12,6 +12,9 @@ import json
 import os
 import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -127,6 +130,27 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         line["dubins_s"] = round(seconds, 4)
         line["dubins_pairs_per_s"] = round(dubins_pairs / seconds)
     return {"line": line, "scaling": rows}
+
+
+def main_job_seconds(config_path: Path, trials: int) -> dict:
+    """The main job end to end, ``mcres run CONFIG --trials N`` in a fresh process, twice:
+    cold (an empty cache folder) and warm (the cache the first run left). Wall seconds, peak
+    memory and the run's own ``timings_s`` for each."""
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="mcres-bench-") as folder:
+        env = {**os.environ, "MCRES_CACHE_DIR": str(Path(folder) / "cache")}
+        for name in ("cold", "warm"):
+            run_dir = Path(folder) / name
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(config_path),
+                            "--trials", str(trials), "--quiet", "--out", str(run_dir)],
+                           env=env, check=True)
+            wall = time.perf_counter() - t0
+            provenance = json.loads((run_dir / "summary.json").read_text())["provenance"]
+            out[f"main_job_{name}_s"] = round(wall, 2)
+            out[f"main_job_{name}_peak_rss_mb"] = provenance["peak_rss_mb"]
+            out[f"main_job_{name}_timings_s"] = provenance["timings_s"]
+    return out
 
 
 def write_bench(result: dict, name: str, folder: Path = Path("reports/bench")) -> list[Path]:

@@ -43,7 +43,8 @@ class RunResult:
 def simulate(config: Config | Model, trials: int | None = None, seed: int | None = None,
              chunk_size: int | None = None, progress: bool = False,
              checkpoint: Path | None = None, resume: bool = False,
-             checkpoint_every: float = 5.0, devices: list | None = None) -> RunResult:
+             checkpoint_every: float = 5.0, devices: list | None = None,
+             cache: Path | None = None) -> RunResult:
     """Run every point of ``config`` (headline first, then the sweep) and return the totals.
 
     ``config`` may be a :class:`Model`, whose packing and tables are then reused.
@@ -53,12 +54,18 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     keep their boundaries, so a resumed run ends with exactly the totals of an uninterrupted
     one. ``devices`` shards each chunk over those local devices. Under
     ``jax.distributed`` (several processes), each process runs a contiguous, chunk-aligned
-    slice of the trial indices and every process returns the merged totals.
+    slice of the trial indices and every process returns the merged totals. ``cache``: a
+    folder to take arrival tables from and leave them in (:mod:`mcres.util.cache`).
+
+    ``provenance["timings_s"]`` says where the time went: packing (the model), compile (the
+    first chunk), arrival tables (built on the host) and simulation (the rest).
     """
+    t0 = time.perf_counter()
     run = dict(trials=trials, seed=seed, chunk_size=chunk_size)
     model = config.with_run(**run) if isinstance(config, Model) else Model(config.with_run(**run))
     config = model.config
-    simulator = Simulator(model, devices=devices)
+    packing_s = time.perf_counter() - t0
+    simulator = Simulator(model, devices=devices, cache=cache)
     if jax.process_count() > 1:
         if checkpoint is not None or resume:
             raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
@@ -66,7 +73,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         points = run_distributed(config, model, simulator)
         wall = time.perf_counter() - start
         provenance = _provenance(config, model, simulator, wall,
-                                 config.run.trials * len(points), 0)
+                                 config.run.trials * len(points), 0, packing_s)
         return RunResult(config, model, points, provenance)
     tables = model.tables
     points = [Point(point_params(p), Accumulator(tables.levels, tables.n)) for p in simulator.points]
@@ -98,12 +105,17 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0)
+    if cache is not None:
+        simulator.save_tables(cache)
+    provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
+                             packing_s)
     return RunResult(config, model, points, provenance)
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
-                trials_run: int, resumed_from: int) -> dict:
+                trials_run: int, resumed_from: int, packing_s: float) -> dict:
+    compile_s = simulator.compile_s or 0.0
+    tables_s = simulator.classes.build_seconds if simulator.classes is not None else 0.0
     return {
         "mcres": __version__,
         "jax": jax.__version__,
@@ -119,8 +131,11 @@ def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
         "leaves": model.packing.n_leaves,
         "resumed_from_trials": resumed_from,
         "wall_s": round(wall, 3),
-        "compile_s": round(simulator.compile_s or 0.0, 3),
+        "compile_s": round(compile_s, 3),
         "trials_per_s": round(trials_run / wall, 1) if wall > 0 else None,
+        "timings_s": {"packing": round(packing_s, 3), "compile": round(compile_s, 3),
+                      "arrival_tables": round(tables_s, 3),
+                      "simulation": round(max(wall - compile_s - tables_s, 0.0), 3)},
     }
 
 

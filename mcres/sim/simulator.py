@@ -9,6 +9,7 @@ folds into fixed-size accumulators, so memory does not grow with the number of t
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Iterable
 
 import jax
@@ -30,9 +31,10 @@ class Simulator:
     """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
 
     def __init__(self, model: Model, chunk_size: int | None = None, devices: list | None = None,
-                 strategy: Strategy | None = None):
+                 strategy: Strategy | None = None, cache: Path | None = None):
         """``devices``: local devices to shard each chunk over; ``strategy``: how trials are
-        laid out (default :meth:`Strategy.choose` for the tables)."""
+        laid out (default :meth:`Strategy.choose` for the tables); ``cache``: a folder whose
+        arrival tables an earlier run left (:meth:`save_tables` adds to them)."""
         self.model = model
         config = model.config
         # A big area must not take a chunk that outgrows the memory it may use.
@@ -65,6 +67,8 @@ class Simulator:
             self.movers = build_mover_tables(model.packing, model.tables)
             self.classes = ClassTables(model.motion, model.packing.levels,
                                        view=self.strategy.arrival_view)
+            if cache is not None:
+                self.classes.load(cache)
             motion = model.motion
             self.timing = dict(phase_grid=motion.phase_grid,
                                random_phase=motion.failure_phase is None, speed=motion.speed)
@@ -76,6 +80,11 @@ class Simulator:
             self.tables, self.ftables, self.params, self.movers = jax.device_put(
                 (self.tables, self.ftables, self.params, self.movers), replicated)
             self._replicated = replicated
+
+    def save_tables(self, cache: Path) -> None:
+        """Keep the arrival rows built so far in the cache folder, for later runs."""
+        if self.classes is not None:
+            self.classes.save(cache)
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""

@@ -13,13 +13,19 @@ class share a row and are dropped first), its argmin over ``psi``, and the mover
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import hashlib
+import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..util.files import atomic_write
 from .motion import Motion, arrivals, break_off
 
 #: Bits of one offset coordinate in a class code (offsets stay below 5 * 2^(L-1) <= 640).
@@ -161,6 +167,7 @@ class ClassTables:
         self.pool = np.zeros((self.view[1], 2 * motion.phase_grid), np.float32)
         self.codes: list[int] = []  # a class code (quarter turn 0) per class index
         self.rows_built = 0
+        self.saved_rows = 0  # rows already in the disk cache (see save)
         self.build_seconds = 0.0
         self._device = {}
 
@@ -218,6 +225,52 @@ class ClassTables:
         self.build_seconds += time.perf_counter() - t0
         return len(todo)
 
+    def cache_file(self, folder: Path) -> Path:
+        """Where these tables live in the cache ``folder``: keyed by everything a row depends
+        on (the motion, the levels, the view, the JAX and the mcres code that computed them)."""
+        made_from = {"motion": dataclasses.asdict(self.motion), "width": self.width,
+                     "rows": self.rows, "view": list(self.view), "jax": jax.__version__,
+                     "code": _arrival_code(), "format": 2}
+        key = hashlib.sha256(json.dumps(made_from, sort_keys=True).encode()).hexdigest()[:24]
+        return Path(folder) / "arrivals" / f"{key}.npz"
+
+    def load(self, folder: Path) -> bool:
+        """Take the rows saved in the cache ``folder`` by an earlier run, if any: a row
+        depends only on its class and failure phase, so results are the same either way."""
+        path = self.cache_file(folder)
+        try:
+            with np.load(path) as saved:
+                arrays = {name: saved[name] for name in ("pool", "index", "lookup", "codes")}
+        except (OSError, ValueError, KeyError):
+            return False  # none yet, or unreadable: the rows are built again
+        if arrays["lookup"].shape != self.lookup.shape:
+            return False
+        self.index, self.lookup = arrays["index"], arrays["lookup"]
+        self.codes = [int(c) for c in arrays["codes"]]
+        self.rows_built = len(arrays["pool"])
+        # The pool keeps the shape it grows to when built (the view's rows, doubled as needed).
+        size = len(self.pool)
+        while size < self.rows_built:
+            size *= 2
+        self.pool = np.zeros((size, self.pool.shape[1]), np.float32)
+        self.pool[: self.rows_built] = np.concatenate([arrays["pool"]] * 2, axis=1)
+        self.saved_rows = self.rows_built
+        self._device = {}
+        return True
+
+    def save(self, folder: Path) -> None:
+        """Keep the rows in the cache ``folder`` for later runs (atomically), if any are new."""
+        if self.rows_built == self.saved_rows:
+            return
+        path = self.cache_file(folder)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        half = self.motion.phase_grid  # a row holds its values twice over (see the class)
+        arrays = dict(pool=self.pool[: self.rows_built, :half], index=self.index,
+                      lookup=self.lookup,
+                      codes=np.asarray(self.codes, np.int64))
+        atomic_write(path, lambda tmp: _savez(tmp, arrays))
+        self.saved_rows = self.rows_built
+
     def device(self, where=None, view: bool = False):
         """``(pool, index, lookup)`` as device arrays, put with sharding ``where`` (a replicated
         one over the trial mesh: a copy on each device, else every call would ship them there
@@ -229,3 +282,21 @@ class ClassTables:
                 arrays = (self.pool[: self.view[1]], self.index[: self.view[0]], self.lookup)
             self._device[view] = tuple(jax.device_put(x, where) for x in arrays)
         return self._device[view]
+
+
+def _savez(path: Path, arrays: dict) -> None:
+    with open(path, "wb") as fh:  # a file object: np.savez would add ".npz" to a name
+        np.savez(fh, **arrays)
+
+
+@functools.cache
+def _arrival_code() -> str:
+    """A digest of the modules a row's values come from: a change to the arrival search or
+    the paths makes earlier cached rows unreadable rather than wrong."""
+    from ..geometry import airplane, dubins
+    from . import motion
+
+    digest = hashlib.sha256()
+    for module in (motion, airplane, dubins):
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()[:16]

@@ -24,7 +24,8 @@ from .example import Example, Transits
 #: Provenance fields that differ between two runs with the same seed (when and how fast it ran,
 #: whether it was resumed from a checkpoint, none of which changes a result); they are left
 #: out of the report so that it is reproducible (``summary.json`` keeps them).
-VOLATILE_PROVENANCE = ("created", "wall_s", "compile_s", "trials_per_s", "resumed_from_trials")
+VOLATILE_PROVENANCE = ("created", "wall_s", "compile_s", "trials_per_s", "resumed_from_trials",
+                       "timings_s", "peak_rss_mb")
 
 
 #: The paper's Table 1 (UH area, r_l-min = 80 m) and the node count it states.
