@@ -237,7 +237,8 @@ def cmd_report(args) -> int:
     run_dir = Path(args.run_dir)
     if not (run_dir / "summary.json").is_file() or not (run_dir / "accumulators.npz").is_file():
         raise ConfigError(str(run_dir), "is not a run folder (no summary.json / accumulators.npz)")
-    _prepare_jax(args)
+    # The devices of the run that made the folder: its report's programs are in the cache.
+    _prepare_jax(args, every_core=True)
     from .outputs.report import write_report
 
     paths = write_report(run_dir)
