@@ -69,7 +69,12 @@ def test_run_writes_the_run_folder(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert [p["params"]["k"] for p in summary["points"]] == [3, 0, 6]
     assert summary["provenance"]["trials"] == 300
+    assert set(summary["provenance"]["timings_s"]) == {
+        "startup", "packing", "compile", "arrival_tables", "simulation"}  # no report here
     assert not list(tmp_path.glob(".out.*")), "no staging folder is left behind"
+    # The report, rebuilt from the folder alone by the command line.
+    assert main(["report", str(out)]) == 0
+    assert (out / "report.html").stat().st_size > 0 and (out / "report.pdf").stat().st_size > 0
 
 
 # case -> (text replacing part of GOOD, or appended to it; a word the message must contain)
