@@ -38,11 +38,11 @@ _API = {
     "RunResult": "mcres.sim.simulate",
     "CheckResult": "mcres.outputs.gate",
     "plan": "mcres.api",
-    "simulate": "mcres.api",
     "scenario": "mcres.api",
-    "check": "mcres.api",
-    "write_report": "mcres.api",
-    "write_run": "mcres.api",
+    "simulate": "mcres.sim.simulate",
+    "check": "mcres.outputs.gate",
+    "write_report": "mcres.outputs.report.build",
+    "write_run": "mcres.outputs.runs",
 }
 
 __all__ = sorted(_API)

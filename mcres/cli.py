@@ -110,8 +110,9 @@ def _prepare_jax(args, every_core: bool = False) -> Path | None:
         return None
     from .util.cache import cache_dir, enable_compilation_cache
 
-    enable_compilation_cache(cache_dir())
-    return cache_dir()
+    folder = cache_dir()
+    enable_compilation_cache(folder)
+    return folder
 
 
 def _devices(text: str | None):

@@ -43,11 +43,6 @@ class Model:
         other.config = config
         return other
 
-    @staticmethod
-    def pack(config: Config) -> Packing:
-        """The packing alone (host, shapely), without the engine tables."""
-        return build_packing(config)
-
     def failed_mask(self, failed) -> np.ndarray:
         """A bool mask over UAV ids from a list of ids; ConfigError (``--fail``) if one is out
         of range or listed twice."""

@@ -1,3 +1,3 @@
-"""Small helpers shared by every stage: atomic files, array padding."""
+"""Small helpers shared by every stage: atomic files, array padding, the cache folder."""
 
 
