@@ -12,6 +12,7 @@ from .schema import (
                      Fraction,
                      KOfN,
                      Packing,
+                     Policy,
                      Ring,
                      Run,
                      Sweep,
@@ -20,7 +21,7 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
+           "KOfN", "Packing", "Policy", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
            "parse_config"]
 
 

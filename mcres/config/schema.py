@@ -153,6 +153,26 @@ class Transitions(_Model):
         return value
 
 
+class Policy(_Model):
+    """SPEC 10: which rule picks a mover, and whether step B (lend) runs.
+
+    ``nearest`` is rule C (centre distance). ``lending: false`` skips step B, an ablation that
+    measures what the neighbour loans buy.
+    """
+
+    selection: Literal["nearest", "arrival"] = "nearest"
+    lending: bool = True
+
+    @field_validator("selection")
+    @classmethod
+    def _implemented(cls, value: str) -> str:
+        # The arrival rule needs the rules and the arrival tables to run together; until the
+        # engine and the reference implement it, say so instead of running rule C under its name.
+        if value == "arrival":
+            raise ValueError("selection 'arrival' is not implemented yet; use 'nearest'")
+        return value
+
+
 class Base(_Model):
     """Where the fleet takes off for its initial deployment (ground level, z = 0)."""
 
@@ -187,6 +207,7 @@ class Config(_Model):
     sweep: Sweep | None = None
     run: Run = Run()
     transitions: Transitions = Transitions()
+    policy: Policy = Policy()
     base: Base | None = None  # absent: the area's south-west corner, heading east
     expect: list[Expectation] = []
 

@@ -20,11 +20,12 @@ from .strategy import Strategy
 from .tables import Tables
 
 
-@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "speed", "mesh", "strategy"))
+@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "speed", "mesh", "strategy",
+                                   "lending", "by_index"))
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
               index: jax.Array, trials: jax.Array, movers=None, arrivals=None, *, fail: Callable,
               phase_grid: int = 0, random_phase: bool = False, speed: float = 0.0, mesh=None,
-              strategy: Strategy = Strategy()):
+              strategy: Strategy = Strategy(), lending: bool = True, by_index: bool = False):
     """The trials ``index`` (those ``< trials`` count): per-trial rows and per-leaf totals.
 
     Jitted once per table shapes, failure model and chunk size; every argument but ``fail`` is
@@ -42,9 +43,13 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     :meth:`mcres.transits.classes.ClassTables.device`), also the transit times from those tables
     (``"times"``; where one is ``missing``, tabulate and call
     :func:`mcres.transits.times.codes_times` on the whole tables).
+
+    ``lending`` (the config's ``policy.lending``, SPEC 10) says whether step B runs.
+    ``by_index``: ``fail`` takes the trial index instead of its key (``fail(t, ftables,
+    params)``): the guarantee's enumeration of failure sets, which unranks set ``t``.
     """
     options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, speed=speed,
-                   strategy=strategy)
+                   strategy=strategy, lending=lending, by_index=by_index)
     args = (tables, ftables, params, key, index, trials, movers, arrivals)
     if mesh is None:
         return _chunk(*args, axis=None, **options)
@@ -62,7 +67,8 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
 
 
 def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fail, phase_grid,
-           random_phase, speed, strategy, axis):
+           random_phase, speed, strategy, axis,
+           lending=True, by_index=False):
     """:func:`run_chunk` on one device's trials; totals are summed over mesh ``axis``.
 
     The trials go through in batches laid out by ``strategy`` (a loop over batches, each batch
@@ -75,7 +81,7 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
     # The draws, for the whole slice at once: their loops (Floyd's steps) launch many small
     # kernels, which a small batch would not amortise.
     keys = jax.vmap(partial(jax.random.fold_in, key))(index)
-    failed = jax.vmap(lambda k: fail(k, ftables, params))(keys)
+    failed = jax.vmap(lambda k: fail(k, ftables, params))(index if by_index else keys)
     phase = (jax.vmap(partial(failure_phase_index, phase_grid=phase_grid))(keys)
              if random_phase else jnp.zeros(size, jnp.int32))
 
@@ -98,7 +104,7 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fai
 
     def one_batch(args):
         index, failed, row = args
-        out = strategy.recover(tables, failed)
+        out = strategy.recover(tables, failed, lending)
         moved = None if movers is None else movers_of(out)
         valid = (index < trials)[:, None]
         leaf_level = out.leaf_level.reshape(step, -1)  # (step, level-1 grid positions)

@@ -77,21 +77,24 @@ def _promote(tables: Tables, occupant: list, level: int):
     return occupant, chosen, orphan, inside
 
 
-def recover(tables: Tables, failed: jax.Array, trace: bool = True) -> tuple[Outcome, Trace | None]:
+def recover(tables: Tables, failed: jax.Array, trace: bool = True,
+            lending: bool = True) -> tuple[Outcome, Trace | None]:
     """Apply SPEC 3 to one scenario; ``failed`` is a bool mask over UAV ids, shape (n,).
 
     ``trace=False`` skips the per-move records and returns no Trace. The Monte Carlo runs
     batches through :func:`recover_batch` instead (same results, levels skipped per batch).
+    ``lending=False`` (static) skips step B: SPEC 10's ablation.
     """
-    return _recover(tables, failed, trace)
+    return _recover(tables, failed, trace, lending)
 
 
-def _recover(tables: Tables, failed: jax.Array, trace: bool) -> tuple[Outcome, Trace | None]:
+def _recover(tables: Tables, failed: jax.Array, trace: bool,
+             lending: bool = True) -> tuple[Outcome, Trace | None]:
     """:func:`recover` itself."""
     occupant = _start(tables, failed)
     records = []
     for level in range(2, tables.levels + 1):
-        occupant, record = _level(tables, occupant, level, trace)
+        occupant, record = _level(tables, occupant, level, trace, lending)
         records.append(record)
     if not trace:
         return _finish(tables, failed, occupant, jnp.stack([sum(r) for r in zip(*records)])
@@ -126,7 +129,7 @@ class _Batch(NamedTuple):
     leaf_levels: jax.Array | None = None
 
 
-def recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
+def recover_batch(tables: Tables, failed: jax.Array, lending: bool = True) -> Outcome:
     """:func:`recover` untraced over a batch ``failed`` (B, n), a level at a time.
 
     Once every deployed leaf of every trial in the batch is covered, the levels above have
@@ -150,7 +153,8 @@ def recover_batch(tables: Tables, failed: jax.Array) -> Outcome:
             return state if state.leaf_levels is not None else with_leaf_levels(state)
 
         def run(state: _Batch) -> _Batch:
-            grids, counts = jax.vmap(lambda g: _level(tables, g, level, False))(state.grids)
+            grids, counts = jax.vmap(lambda g: _level(tables, g, level, False, lending))(
+                state.grids)
             return from_level(level + 1, with_leaf_levels(
                 _Batch(grids, state.moves + jnp.stack(counts, axis=-1))))
 
@@ -187,11 +191,18 @@ def _uncovered(tables: Tables, level: int, occupant: list) -> jax.Array:
     return (tables.exists[0] & ~covered).any()
 
 
-def _level(tables: Tables, occupant: list, level: int, trace: bool):
+def _level(tables: Tables, occupant: list, level: int, trace: bool, lending: bool = True):
     """Steps A and B at ``level``: the new grids and what they did (records with ``trace``,
-    else the numbers of promotes, lends and lender-promotes)."""
+    else the numbers of promotes, lends and lender-promotes). Without ``lending``, step B
+    does nothing: no loans, the records empty."""
     occupant, chosen, orphan, inside = _promote(tables, occupant, level)
-    occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace)
+    if lending:
+        occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace)
+    elif trace:
+        x1 = x2 = jnp.full((orphan.size,), -1, occupant[0].dtype)
+        lender_cell = jnp.full((orphan.size,), -1, jnp.int32)
+    else:
+        x1 = x2 = jnp.int32(0)
     if trace:
         return occupant, (chosen, x1, lender_cell, x2)
     return occupant, ((chosen >= 0).sum(dtype=jnp.int32), x1, x2)

@@ -61,12 +61,13 @@ class Strategy:
         want = max(self.lanes, self.batch_positions // tables.exists[0].size)
         return math.gcd(size, 1 << (want.bit_length() - 1))
 
-    def recover(self, tables: Tables, failed: jax.Array) -> Outcome:
-        """The rules over a batch ``failed`` (B, n), laid out as this strategy says."""
+    def recover(self, tables: Tables, failed: jax.Array, lending: bool = True) -> Outcome:
+        """The rules over a batch ``failed`` (B, n), laid out as this strategy says;
+        ``lending``: whether step B runs (the policy's, SPEC 10)."""
         if not self.mapped:
-            return recover_batch(tables, failed)
+            return recover_batch(tables, failed, lending)
         size = failed.shape[0]
         lanes = math.gcd(size, self.lanes)
         steps = failed.reshape((lanes, size // lanes) + failed.shape[1:]).swapaxes(0, 1)
-        out = jax.lax.map(functools.partial(recover_batch, tables), steps)
+        out = jax.lax.map(functools.partial(recover_batch, tables, lending=lending), steps)
         return jax.tree.map(lambda x: x.swapaxes(0, 1).reshape((size,) + x.shape[2:]), out)

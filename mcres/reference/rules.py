@@ -257,17 +257,19 @@ def outcome(fleet: Fleet) -> Outcome:
     )
 
 
-def recover(packing, failed) -> Outcome:
+def recover(packing, failed, lending: bool = True) -> Outcome:
     """Apply the recovery rules of SPEC section 3 to one failure scenario.
 
     ``packing`` needs only ``cells[0]`` (the leaves' (i, j) in UAV-id order), ``levels`` (L)
-    and ``weights`` (per leaf); ``failed`` is an iterable of UAV ids.
+    and ``weights`` (per leaf); ``failed`` is an iterable of UAV ids. ``lending=False`` is
+    SPEC 10's ablation: step B is skipped at every level.
     """
     fleet = Fleet(packing, failed)
     # Level 1 has no rules: the survivors simply stay over their leaves.
     for level in range(2, fleet.top + 1):
         promote(fleet, level)
-        lend(fleet, level)
+        if lending:
+            lend(fleet, level)
     return outcome(fleet)
 
 

@@ -12,8 +12,9 @@ from functools import cached_property
 
 import jax
 import numpy as np
+from pydantic import ValidationError
 
-from ..config import Config, ConfigError
+from ..config import Config, ConfigError, Policy
 from ..engine.rules import recover
 from ..engine.tables import Tables, build_tables
 from ..geometry.packing import Packing, build_packing
@@ -43,6 +44,21 @@ class Model:
         other.config = config
         return other
 
+    def with_policy(self, **changes) -> "Model":
+        """This model under another ``policy`` (SPEC 10): the packing and tables are shared
+        (a policy changes neither); the compiled rules are not, they depend on it."""
+        try:
+            policy = Policy.model_validate({**self.config.policy.model_dump(), **changes})
+        except ValidationError as err:
+            first = err.errors()[0]
+            field = ".".join(str(p) for p in ("policy", *first["loc"]))
+            message = "unknown key" if first["type"] == "extra_forbidden" else first["msg"]
+            raise ConfigError(field, message.removeprefix("Value error, ")) from None
+        other = copy.copy(self)
+        other.__dict__.pop("recover_traced", None)
+        other.config = self.config.model_copy(update={"policy": policy})
+        return other
+
     def failed_mask(self, failed) -> np.ndarray:
         """A bool mask over UAV ids from a list of ids; ConfigError (``--fail``) if one is out
         of range or listed twice."""
@@ -60,7 +76,9 @@ class Model:
     @cached_property
     def recover_traced(self):
         """``(tables, masks (B, n)) -> (Outcome, Trace)``, batched and jitted."""
-        return jax.jit(jax.vmap(recover, in_axes=(None, 0)))
+        lending = self.config.policy.lending
+        return jax.jit(jax.vmap(lambda tables, failed: recover(tables, failed, lending=lending),
+                                in_axes=(None, 0)))
 
     @cached_property
     def motion(self) -> Motion:

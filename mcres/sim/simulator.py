@@ -31,10 +31,14 @@ class Simulator:
     """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
 
     def __init__(self, model: Model, chunk_size: int | None = None, devices: list | None = None,
-                 strategy: Strategy | None = None, cache: Path | None = None):
+                 strategy: Strategy | None = None, cache: Path | None = None,
+                 sampling: tuple | None = None):
         """``devices``: local devices to shard each chunk over; ``strategy``: how trials are
         laid out (default :meth:`Strategy.choose` for the tables); ``cache``: a folder whose
-        arrival tables an earlier run left (:meth:`save_tables` adds to them)."""
+        arrival tables an earlier run left (:meth:`save_tables` adds to them); ``sampling``:
+        ``(fail, params per point)`` that take the trial index instead of a key (the
+        guarantee's enumeration, :mod:`mcres.sim.guarantee`) in place of the config's
+        failure model."""
         self.model = model
         config = model.config
         # A big area must not take a chunk that outgrows the memory it may use.
@@ -58,7 +62,8 @@ class Simulator:
         for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
             if isinstance(p, KOfN) and p.k > n:
                 raise ConfigError(where, f"k = {p.k} is above the fleet size {n}")
-        self.fail, self.params = sampler(self.points, n)
+        self.fail, self.params = sampler(self.points, n) if sampling is None else sampling
+        self.by_index = sampling is not None
         self.ftables = build_failure_tables(model.packing)
         self.compile_s = None
         self.classes = self.movers = None
@@ -98,7 +103,8 @@ class Simulator:
         key, limit = jax.device_put((key, np.int32(trials)), self._replicated)
         return run_chunk(self.tables, self.ftables, self.params[index], key, trial_index, limit,
                          self.movers, arrivals, fail=self.fail, mesh=self.mesh,
-                         strategy=self.strategy, **self.timing)
+                         strategy=self.strategy, lending=self.model.config.policy.lending,
+                         by_index=self.by_index, **self.timing)
 
     def _complete(self, launched):
         """The rows of a launched chunk, with its transit times (which may wait for it)."""
