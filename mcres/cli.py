@@ -266,10 +266,55 @@ def cmd_check(args) -> int:
     return result.exit_code
 
 
+def cmd_guarantee(args) -> int:
+    config = load_config(args.config)
+    if args.out:
+        check_out = Path(args.out)
+        if check_out.exists() and not check_out.is_dir():
+            raise ConfigError("--out", f"{check_out} exists and is not a folder")
+    _prepare_jax(args, every_core=True)
+    from .outputs.policies import print_guarantee, write_guarantee
+    from .sim.defeat import Search
+    from .sim.guarantee import guarantee
+    from .sim.model import Model
+
+    doc = guarantee(Model(config), max_k=args.max_k, budget=args.budget,
+                    search=Search(rounds=args.rounds, seed=args.seed or 0),
+                    devices=_devices(args.devices))
+    if args.out:
+        write_guarantee(doc, args.out)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print_guarantee(doc)
+        if args.out:
+            print(f"\nresults in {args.out}/ (replay: mcres scenario {args.config} "
+                  f"--fail-file {Path(args.out) / 'defeating.txt'})")
+    return 0
+
+
 def _cache_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-cache", action="store_true",
                    help="neither read nor write the cache of compiled programs and arrival "
                         "tables (default: $MCRES_CACHE_DIR, else ~/.cache/mcres)")
+
+
+def _policy_parsers(sub) -> None:
+    """The commands of SPEC 10: ``guarantee`` (and ``compare``)."""
+    p = sub.add_parser("guarantee", help="exact success over every failure set of small size, "
+                                         "and the smallest defeating set found (SPEC 10)")
+    p.add_argument("config")
+    p.add_argument("--max-k", type=_positive, metavar="K", help="enumerate sizes 1..K at most")
+    p.add_argument("--budget", type=_positive, default=50_000_000, metavar="N",
+                   help="enumerate a size only while C(n, k) <= N (default 50,000,000)")
+    p.add_argument("--rounds", type=_whole(0), default=200,
+                   help="local-search rounds for the smallest defeating set (default 200)")
+    p.add_argument("--seed", type=_seed, help="the search's seed (default 0)")
+    p.add_argument("--out", help="folder for guarantee.json, defeating.txt, guarantee.html")
+    p.add_argument("--json", action="store_true", help="print guarantee.json")
+    p.add_argument("--devices", metavar="N|all", help="shard the sets over N local JAX devices")
+    _cache_flag(p)
+    p.set_defaults(func=cmd_guarantee)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -332,6 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
     _cache_flag(p)
     p.set_defaults(func=cmd_check)
+
+    _policy_parsers(sub)
 
     p = sub.add_parser("bench", help="engine and reference throughput")
     p.add_argument("config")
