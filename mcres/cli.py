@@ -268,10 +268,7 @@ def cmd_check(args) -> int:
 
 def cmd_guarantee(args) -> int:
     config = load_config(args.config)
-    if args.out:
-        check_out = Path(args.out)
-        if check_out.exists() and not check_out.is_dir():
-            raise ConfigError("--out", f"{check_out} exists and is not a folder")
+    _check_out(args.out)
     _prepare_jax(args, every_core=True)
     from .outputs.policies import print_guarantee, write_guarantee
     from .sim.defeat import Search
@@ -293,6 +290,40 @@ def cmd_guarantee(args) -> int:
     return 0
 
 
+def _check_out(out: str | None) -> None:
+    if out and Path(out).exists() and not Path(out).is_dir():
+        raise ConfigError("--out", f"{out} exists and is not a folder")
+
+
+def cmd_compare(args) -> int:
+    if len(args.configs) > 1 and args.policy:
+        raise ConfigError("--policy", "applies to one config; with several configs each one "
+                                      "brings its own policy: block")
+    if len(args.configs) == 1 and not args.policy:
+        raise ConfigError("--policy", "give at least one (e.g. --policy lending=false), or two "
+                                      "configs to compare")
+    configs = [load_config(c) for c in args.configs]
+    _check_out(args.out)
+    _prepare_jax(args, every_core=True)
+    from .outputs.policies import compare_figure, print_compare, write_compare
+    from .sim.compare import compare, compare_frame, config_variants, policy_variants
+
+    if len(configs) == 1:
+        variants = policy_variants(configs[0], args.policy)
+    else:
+        variants = config_variants(configs, [str(c) for c in args.configs])
+    doc = compare(variants, trials=args.trials, seed=args.seed, devices=_devices(args.devices))
+    if args.out:
+        write_compare(doc, compare_frame(doc), compare_figure(doc), args.out)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print_compare(doc)
+        if args.out:
+            print(f"results in {args.out}/")
+    return 0
+
+
 def _cache_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-cache", action="store_true",
                    help="neither read nor write the cache of compiled programs and arrival "
@@ -300,7 +331,21 @@ def _cache_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _policy_parsers(sub) -> None:
-    """The commands of SPEC 10: ``guarantee`` (and ``compare``)."""
+    """The commands of SPEC 10: ``compare`` and ``guarantee``."""
+    p = sub.add_parser("compare", help="policies or configs on the same trials, with paired "
+                                       "differences (SPEC 10)")
+    p.add_argument("configs", nargs="+", metavar="CONFIG",
+                   help="one config with --policy variants, or several over the same area")
+    p.add_argument("--policy", action="append", default=[], metavar="KEY=VALUE[,...]",
+                   help="a variant of the config's policy, e.g. lending=false (repeatable)")
+    p.add_argument("--trials", type=_positive, help="trials per point (overrides run.trials)")
+    p.add_argument("--seed", type=_seed, help="overrides run.seed")
+    p.add_argument("--out", help="folder for compare.json, compare.csv, compare.html")
+    p.add_argument("--json", action="store_true", help="print compare.json")
+    p.add_argument("--devices", metavar="N|all", help="shard trials over N local JAX devices")
+    _cache_flag(p)
+    p.set_defaults(func=cmd_compare)
+
     p = sub.add_parser("guarantee", help="exact success over every failure set of small size, "
                                          "and the smallest defeating set found (SPEC 10)")
     p.add_argument("config")

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import jinja2
+import numpy as np
 
 from ..util.files import staged_folder
 
@@ -117,3 +118,79 @@ def compare_lines(doc: dict) -> list[str]:
 
 def _cell(value) -> str:
     return f"{value:.4f}" if isinstance(value, float) else str(value)
+
+
+def _setting(params: dict) -> str:
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                     for k, v in params.items() if k != "model")
+
+
+def compare_table(doc: dict) -> tuple[list[str], list[list[str]]]:
+    """Per point and variant: the estimates, and the paired differences against the first."""
+    header = ["point", "variant", "success", "diff [interval]", "QoC mean", "diff [interval]"]
+    timed = "recovery_time_mean" in doc["points"][0]["variants"][0]
+    if timed:
+        header += ["time mean s", "diff [interval]", "time p95 s", "diff [interval]"]
+    rows = []
+    for point in doc["points"]:
+        diffs = {d["name"]: d for d in point["differences"]}
+        for var in point["variants"]:
+            d = diffs.get(var["name"])
+            row = [_setting(point["params"]), var["name"]]
+            metrics = ["success_rate", "qoc_mean"] + (
+                ["recovery_time_mean", "recovery_time_p95"] if timed else [])
+            for metric in metrics:
+                row.append(f"{var[metric]['estimate']:.4f}")
+                if d is None:
+                    row.append("(baseline)")
+                else:
+                    m = d[metric]
+                    row.append(f"{m['difference']:+.4f} [{m['ci_low']:+.4f}, {m['ci_high']:+.4f}]")
+            rows.append(row)
+    return header, rows
+
+
+def print_compare(doc: dict) -> None:
+    print(format_table(*compare_table(doc)))
+    print()
+    print("\n".join(compare_lines(doc)))
+
+
+def compare_figure(doc: dict) -> str | None:
+    """The paired differences per metric against the swept parameter, as a PNG data URI."""
+    import base64
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if len(doc["variants"]) < 2:
+        return None
+    points = doc["points"]
+    keys = [k for k in points[0]["params"] if k != "model"]
+    varying = [k for k in keys if len({str(p["params"][k]) for p in points}) > 1] or keys[:1]
+    x = np.array([float(p["params"][varying[0]]) for p in points])
+    order = np.argsort(x, kind="stable")
+    metrics = [m for m in ("success_rate", "qoc_mean", "recovery_time_mean", "recovery_time_p95")
+               if m in points[0]["differences"][0]]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4 * len(metrics), 3.2), squeeze=False)
+    for ax, metric in zip(axes[0], metrics):
+        for v in range(len(points[0]["differences"])):
+            d = [points[i]["differences"][v][metric] for i in order]
+            y = np.array([e["difference"] for e in d])
+            err = np.array([[e["difference"] - e["ci_low"] for e in d],
+                            [e["ci_high"] - e["difference"] for e in d]])
+            ax.errorbar(x[order], y, yerr=err, marker="o", capsize=3,
+                        label=points[0]["differences"][v]["name"])
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.set_title(metric.replace("_", " "))
+        ax.set_xlabel(varying[0])
+    axes[0][0].set_ylabel(f"difference from {doc['variants'][0]['name']}")
+    axes[0][0].legend(fontsize="small")
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90, metadata={"Software": None})
+    plt.close(fig)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode()

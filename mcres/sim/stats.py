@@ -113,3 +113,34 @@ def hist_quantile(hist: np.ndarray, q: float, bins_per_unit: int = HIST_BINS) ->
 def time_quantile(hist: np.ndarray, q: float) -> float:
     """The q-quantile of recovery times binned by :data:`TIME_BIN_MS`, seconds: its bin's lower edge."""
     return hist_quantile(hist, q, 1000 // TIME_BIN_MS)
+
+
+def mean_interval(values, confidence: float = 0.95) -> tuple[float, float, float]:
+    """Mean and two-sided Student-t interval of per-trial ``values`` (zero width where every
+    value is the same: paired differences of identical variants are exactly 0)."""
+    x = np.asarray(values, dtype=float)
+    mean = float(x.mean())
+    if len(x) < 2 or np.all(x == x[0]):
+        return mean, mean, mean
+    half = stats.t.ppf(0.5 + 0.5 * confidence, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
+    return mean, mean - half, mean + half
+
+
+def paired_quantile_difference(a, b, q: float, confidence: float = 0.95, resamples: int = 1000,
+                               seed: int = 0) -> tuple[float, float, float]:
+    """``quantile(b) - quantile(a)`` of paired per-trial samples, with a paired percentile
+    bootstrap interval (trials resampled together, so the pairing is kept). Quantiles are the
+    samples' own values (``inverted_cdf``), so identical samples differ by exactly 0."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    quantile = lambda x, axis=None: np.quantile(x, q, axis=axis, method="inverted_cdf")  # noqa: E731
+    estimate = float(quantile(b) - quantile(a))
+    if np.array_equal(a, b):
+        return estimate, estimate, estimate
+    rng = np.random.default_rng(seed)
+    diffs = np.empty(resamples)
+    for start in range(0, resamples, 100):  # blocks of 100 resamples bound the memory
+        take = rng.integers(0, len(a), size=(min(100, resamples - start), len(a)))
+        diffs[start:start + len(take)] = quantile(b[take], axis=1) - quantile(a[take], axis=1)
+    alpha = 1.0 - confidence
+    low, high = np.quantile(diffs, [alpha / 2, 1 - alpha / 2])
+    return estimate, float(low), float(high)
