@@ -21,6 +21,9 @@ def print_result(result: dict, paths: list) -> None:
         import pandas as pd
 
         print(pd.DataFrame(result["scaling"]).to_string(index=False))
+    if "enumeration_sets_per_s" in line:
+        print(f"guarantee enumeration: {line['enumeration_sets_per_s']:,.0f} sets/s over all "
+              f"{line['enumeration_sets']:,} sets of size {line['enumeration_k']}")
     if "dubins_s" in line:
         print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
     for run in ("cold", "warm"):

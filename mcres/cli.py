@@ -330,6 +330,12 @@ def _cache_flag(p: argparse.ArgumentParser) -> None:
                         "tables (default: $MCRES_CACHE_DIR, else ~/.cache/mcres)")
 
 
+def _enumeration_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--enumeration-k", type=_whole(0), default=0, metavar="K",
+                   help="also time mcres guarantee's enumeration of every set of size K, in "
+                        "sets per second (0: skip)")
+
+
 def _policy_parsers(sub) -> None:
     """The commands of SPEC 10: ``compare`` and ``guarantee``."""
     p = sub.add_parser("compare", help="policies or configs on the same trials, with paired "
@@ -436,6 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dubins-pairs", type=int, default=1_000_000,
                    help="also time Dubins lengths of this many pose pairs (0: skip)")
     p.add_argument("--devices", metavar="N|all", help="shard trials over N local JAX devices")
+    _enumeration_flag(p)
     p.add_argument("--main-job", type=_whole(0), default=0, metavar="TRIALS",
                    help="also time `mcres run CONFIG --trials TRIALS` end to end, cold (empty "
                         "cache) and warm, each in a fresh process (0: skip)")
@@ -452,7 +459,7 @@ def cmd_bench(args) -> int:
     from .sim.benchmark import bench, main_job_seconds, write_bench
 
     result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
-                   scaling, args.dubins_pairs, _devices(args.devices))
+                   scaling, args.dubins_pairs, _devices(args.devices), args.enumeration_k)
     if args.main_job:
         result["line"].update(main_job_seconds(Path(args.config), args.main_job))
     print_result(result, write_bench(result, config.name))

@@ -126,3 +126,29 @@ def test_guarantee_folder_is_not_half_written(tmp_path):
                            "--out", str(target)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 2 and "--out" in done.stderr
     assert Path(target).read_text() == "x"
+
+
+def test_gate_judges_exact_claims(tmp_path):
+    from mcres.outputs.gate import check
+
+    text = small_config_text("step") + (
+        "expect:\n"
+        "  - {metric: exact_success_rate@3, op: '>=', value: 1.0}\n"
+        "  - {metric: min_defeating_set, op: '>=', value: 4}\n"
+        "  - {metric: success_rate, op: '>=', value: 0.5}\n"
+        "  - {metric: exact_success_rate@4, op: '>=', value: 1.0}\n"
+        "  - {metric: min_defeating_set, op: '>=', value: 5}\n")
+    result = check(parse_config(text), trials=64)
+    verdicts = [(v.metric, v.verdict) for v in result.verdicts]
+    assert verdicts == [("exact_success_rate@3", "PASS"), ("min_defeating_set", "PASS"),
+                        ("success_rate", "PASS"), ("exact_success_rate@4", "FAIL"),
+                        ("min_defeating_set", "FAIL")]
+    exact4 = result.verdicts[3]
+    assert exact4.trials == math.comb(11, 4) and exact4.low == exact4.high < 1
+    assert result.verdicts[1].low == result.verdicts[1].high == 4  # proved and found
+    with pytest.raises(Exception, match=r"expect\.0\.at"):
+        parse_config(small_config_text("step") + "sweep: {param: failures.k, values: [2]}\n"
+                     "expect:\n  - {metric: exact_success_rate@2, op: '>=', value: 1, at: 2}\n")
+    with pytest.raises(Exception, match=r"exact_success_rate@<k>|needs a failure-set size"):
+        parse_config(small_config_text("step") +
+                     "expect:\n  - {metric: exact_success_rate, op: '>=', value: 1}\n")

@@ -23,6 +23,8 @@ class MetricName:
     description: str
     per_level: bool = False
     timed: bool = False  # needs transit times (SPEC 6)
+    exact: bool = False  # judged over every failure set, not a sample (SPEC 10)
+    per_size: bool = False  # spelt ``name@<k>``: failure sets of size k
 
 
 #: Every metric an expectation can name.
@@ -36,16 +38,29 @@ METRICS: dict[str, MetricName] = {
                                   per_level=True),
     "recovery_time_mean": MetricName("mean recovery time, seconds (SPEC 6)", timed=True),
     "recovery_time_p95": MetricName("95th percentile of recovery time, seconds", timed=True),
+    "exact_success_rate": MetricName("share of all failure sets of size k that recover, "
+                                     "enumerated (SPEC 10)", exact=True, per_size=True),
+    "min_defeating_set": MetricName("size of the smallest failure set that defeats recovery: "
+                                    "proved from below by enumeration, found from above by "
+                                    "search (SPEC 10)", exact=True),
 }
 
 
 def parse_metric(name: str, levels: int) -> tuple[str, int | None]:
     """The metric and level an expectation names; ConfigError (field ``metric``) if unknown."""
-    base, dot, suffix = name.partition(".")
+    base, dot, suffix = name.partition("@" if "@" in name else ".")
     metric = METRICS.get(base)
-    known = ", ".join(f"{k}.<level>" if m.per_level else k for k, m in METRICS.items())
+    known = ", ".join(f"{k}.<level>" if m.per_level else f"{k}@<k>" if m.per_size else k
+                      for k, m in METRICS.items())
     if metric is None:
         raise ConfigError("metric", f"unknown metric {name!r} (known: {known})")
+    if metric.per_size:
+        if dot != "@" or not suffix.isdigit() or int(suffix) < 1:
+            raise ConfigError("metric", f"{base} needs a failure-set size k >= 1, as in "
+                                        f"{base}@2; got {name!r}")
+        return base, int(suffix)
+    if dot == "@":
+        raise ConfigError("metric", f"{base} takes no @<k>, got {name!r}")
     if not metric.per_level:
         if dot:
             raise ConfigError("metric", f"{base} takes no level, got {name!r}")
@@ -73,11 +88,15 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
     problems = []
     for k, e in enumerate(config.expect):
         try:
-            parse_metric(e.metric, config.packing.levels)
+            base, _ = parse_metric(e.metric, config.packing.levels)
         except ConfigError as err:
             problems.append((k, "metric", err.problem))
         else:
-            if METRICS[e.metric.partition(".")[0]].timed and not config.timed:
+            if METRICS[base].exact and e.at is not None:
+                problems.append((k, "at", f"{e.metric} is a statement about every failure "
+                                          "set, not a sweep point: drop at"))
+                continue
+            if METRICS[base].timed and not config.timed:
                 problems.append((k, "metric", f"{e.metric} needs transit times "
                                  "(transitions.enabled: true and packing.levels >= 2)"))
         try:

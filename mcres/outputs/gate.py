@@ -37,9 +37,10 @@ import numpy as np
 
 from .. import __version__
 from ..config import Config, ConfigError
-from ..config.metrics import expectation_problems, parse_metric, point_index
+from ..config.metrics import METRICS, expectation_problems, parse_metric, point_index
 from ..geometry.levels import quality_unit
 from ..sim.accumulator import HIST_BINS, TIME_BIN_MS, Accumulator
+from ..sim.guarantee import guarantee
 from ..sim.model import Model
 from ..sim.simulator import Simulator
 from ..sim.stats import mean_bounds, proportion_bounds, quantile_bounds
@@ -224,9 +225,18 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
     looks = schedule(first, max_trials) if until_decided else [first]
 
     start = time.perf_counter()
-    simulator = Simulator(Model(config), chunk_size=min(config.run.chunk_size, first))
-    index = [point_index(config, e.at) for e in config.expect]
+    model = Model(config)
     metrics = [parse_metric(e.metric, config.packing.levels) for e in config.expect]
+    exact = [METRICS[m].exact for m, _ in metrics]
+    verdicts_exact = _exact_verdicts(model, [(e, m) for e, m, x in
+                                             zip(config.expect, metrics, exact) if x])
+    sampled = [(e, m) for e, m, x in zip(config.expect, metrics, exact) if not x]
+    if not sampled:
+        return CheckResult(config, verdicts_exact, seed, 0, looks[:1], until_decided,
+                           time.perf_counter() - start)
+    expect, metrics = [e for e, _ in sampled], [m for _, m in sampled]
+    simulator = Simulator(model, chunk_size=min(config.run.chunk_size, first))
+    index = [point_index(config, e.at) for e in expect]
     points = [simulator.points[i] for i in index]
     # One accumulator per failure setting: the headline repeated as a sweep value runs once.
     tables = simulator.model.tables
@@ -238,7 +248,7 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
         for i, acc in runs.values():
             simulator.run_point(i, n, seed, acc=acc)  # continues acc from acc.trials
         verdicts = []
-        for e, (metric, level), point in zip(config.expect, metrics, points):
+        for e, (metric, level), point in zip(expect, metrics, points):
             c = look_confidence(e.confidence, len(looks))
             b = BOUNDS[metric](runs[point][1], simulator.model.tables, level, c)
             verdicts.append(Verdict(e.metric, e.op, e.value, e.confidence, e.at,
@@ -246,8 +256,44 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
                                     verdict(e.op, e.value, b.low, b.high)))
         if all(v.verdict != INCONCLUSIVE for v in verdicts):
             break
-    return CheckResult(config, verdicts, seed, n, looks, until_decided,
+    exact_in, sampled_in = iter(verdicts_exact), iter(verdicts)  # the config's order
+    ordered = [next(exact_in) if x else next(sampled_in) for x in exact]
+    return CheckResult(config, ordered, seed, n, looks, until_decided,
                        time.perf_counter() - start)
+
+
+def _exact_verdicts(model: Model, claims: list) -> list[Verdict]:
+    """SPEC 10's claims, judged over every failure set (``mcres guarantee``): no sampling
+    error, so each bound is the exact value (confidence 1).
+
+    ``exact_success_rate@k`` is the enumerated fraction (INCONCLUSIVE, bounds [0, 1], where
+    ``C(n, k)`` is over the default budget). ``min_defeating_set`` lies between the size that
+    enumeration proved safe plus one and the size of the set the search found.
+    """
+    if not claims:
+        return []
+    ks = [level for (_, (metric, level)) in claims if metric == "exact_success_rate"]
+    floors = [math.ceil(e.value) - 1 for (e, (metric, _)) in claims
+              if metric == "min_defeating_set"]
+    search = any(metric == "min_defeating_set" for _, (metric, _) in claims)
+    doc = guarantee(model, max_k=max(ks + floors + [1]), find=search)
+    sizes = {e["k"]: e for e in doc["exact"]}
+    out = []
+    for e, (metric, k) in claims:
+        if metric == "exact_success_rate":
+            size = sizes.get(k)
+            fraction = size["success_fraction"] if size else None
+            b = Bounds(fraction, fraction, fraction) if size else Bounds(math.nan, 0.0, 1.0)
+            checked = size["sets"] if size else 0
+        else:
+            found = doc["min_defeating_set"]
+            high = found["size"] if found else model.packing.n_leaves + 1
+            b = Bounds(float(high), float(doc["lower_bound"]["k"] + 1), float(high))
+            checked = doc["sets_checked"]
+        out.append(Verdict(e.metric, e.op, e.value, e.confidence, None, {"model": "every_set"},
+                           checked, 1.0, b.estimate, b.low, b.high,
+                           verdict(e.op, e.value, b.low, b.high)))
+    return out
 
 
 def _where(config: Config, v: Verdict) -> str:

@@ -9,6 +9,7 @@ flat column means the trial count does not grow memory.
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import statistics
@@ -55,9 +56,23 @@ def dubins_seconds(pairs: int = 1_000_000, repeats: int = 3) -> float:
     return _median_seconds(lambda: jax.block_until_ready(fn(q0, q1, 70.0)), repeats)
 
 
+def enumeration_rate(model: Model, k: int, repeats: int = 3, devices: list | None = None) -> dict:
+    """``mcres guarantee``'s enumeration: sets per second through every set of size ``k``
+    (median of ``repeats`` passes after a pass that compiles and builds the arrival rows)."""
+    from .guarantee import enumerate_size, enumeration_simulator, fixed_phase
+
+    sim = enumeration_simulator(fixed_phase(model), [k], devices)
+    first_s = _seconds(lambda: enumerate_size(sim, 0, k))
+    seconds = _median_seconds(lambda: enumerate_size(sim, 0, k), repeats)
+    sets = math.comb(model.packing.n_leaves, k)
+    return {"enumeration_k": k, "enumeration_sets": sets,
+            "enumeration_sets_per_s": round(sets / seconds, 1),
+            "enumeration_first_pass_s": round(first_s, 3)}
+
+
 def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None = None,
           reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
-          devices: list | None = None) -> dict:
+          devices: list | None = None, enumeration_k: int = 0) -> dict:
     """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
     config = config.with_run(trials=trials)  # the chunk a run of this many trials gets
     model = Model(config)
@@ -124,6 +139,8 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "devices": len(devices) if devices else 1,
         "cpus": os.cpu_count(),
     }
+    if enumeration_k:
+        line.update(enumeration_rate(model, enumeration_k, repeats, devices))
     if dubins_pairs:
         seconds = dubins_seconds(dubins_pairs)
         line["dubins_pairs"] = dubins_pairs

@@ -23,7 +23,7 @@ from .. import __version__
 from ..config import ConfigError
 from ..engine.combinations import MAX_SETS, enumeration_params, unrank, unrank_host
 from ..geometry.levels import quality_unit
-from .defeat import Search, smallest_defeating_set
+from .defeat import Found, Search, smallest_defeating_set
 from .model import Model
 from .simulator import Simulator
 
@@ -47,12 +47,17 @@ class Exact:
     def add(self, rows: dict, first: int, n: int, keep: bool) -> None:
         self.sets += len(rows["success"])
         self.successes += int(rows["success"].sum())
-        for key, counter in (("levels", self.levels), ("quality_weight", self.quality),
-                             ("recovery_ms", self.times)):
+        # A level vector as one integer (base n + 1): a 1-D unique is far cheaper than
+        # np.unique over rows.
+        levels = rows["levels"].astype(np.int64)
+        code = (levels * (n + 1) ** np.arange(levels.shape[1])).sum(axis=1)
+        values, counts = np.unique(code, return_counts=True)
+        for v, c in zip(values.tolist(), counts.tolist()):
+            self.levels[tuple(v // (n + 1) ** lv % (n + 1) for lv in range(levels.shape[1]))] += c
+        for key, counter in (("quality_weight", self.quality), ("recovery_ms", self.times)):
             if key in rows:
-                values, counts = np.unique(rows[key], axis=0, return_counts=True)
-                for v, c in zip(values, counts):
-                    counter[tuple(int(x) for x in v) if np.ndim(v) else int(v)] += int(c)
+                values, counts = np.unique(rows[key], return_counts=True)
+                counter.update(dict(zip(values.tolist(), counts.tolist())))
         failing = np.flatnonzero(~rows["success"])
         if self.witness is None and failing.size:
             self.witness = unrank_host(first + int(failing[0]), n, self.k)
@@ -61,7 +66,6 @@ class Exact:
 
     def document(self, total_weight: int, levels: int) -> dict:
         scale = total_weight * quality_unit(levels)
-        qoc = {q / scale: c for q, c in sorted(self.quality.items())}
         out = {
             "k": self.k, "sets": self.sets, "successes": self.successes,
             "failing_sets": self.sets - self.successes,
@@ -70,25 +74,28 @@ class Exact:
                                    sorted(self.levels.items(), key=lambda vc: (-vc[1], vc[0]))],
             "level_mean": [sum(v[lv] * c for v, c in self.levels.items()) / self.sets
                            for lv in range(levels)],
-            "qoc": _distribution(qoc),
+            "qoc": _distribution(self.quality, scale),
             "witness": self.witness,
         }
         if self.times:
-            out["recovery_time_s"] = _distribution({ms / 1000: c for ms, c in
-                                                    sorted(self.times.items())})
+            out["recovery_time_s"] = _distribution(self.times, 1000)
         return out
 
 
-def _distribution(counts: dict) -> dict:
-    """Exact mean, extremes and quantiles of values given as ``{value: count}`` (sorted)."""
-    values, weights = np.array(list(counts)), np.array(list(counts.values()))
-    total = weights.sum()
-    cumulative = np.cumsum(weights)
-    # The q-quantile is the smallest value with at least q of the sets at or below it.
-    quantile = lambda q: float(values[np.searchsorted(cumulative, max(1, math.ceil(q * total)))])  # noqa: E731
-    return {"min": float(values[0]), "mean": float((values * weights).sum() / total),
+def _distribution(counts: Counter, scale: int) -> dict:
+    """Exact mean, extremes and quantiles of integers given as ``{value: sets}``, each
+    divided by ``scale`` (the sums stay integers until then)."""
+    items = sorted(counts.items())
+    values = [v for v, _ in items]
+    cumulative = np.cumsum([c for _, c in items])
+    total = int(cumulative[-1])
+
+    def quantile(q):  # the smallest value with at least q of the sets at or below it
+        return values[int(np.searchsorted(cumulative, max(1, math.ceil(q * total))))] / scale
+
+    return {"min": values[0] / scale, "mean": sum(v * c for v, c in items) / total / scale,
             "p05": quantile(0.05), "p50": quantile(0.5), "p95": quantile(0.95),
-            "max": float(values[-1]), "distinct": int(len(values))}
+            "max": values[-1] / scale, "distinct": len(values)}
 
 
 def fixed_phase(model: Model) -> Model:
@@ -118,33 +125,43 @@ def enumerate_sets(model: Model, ks: list[int], devices=None, keep_rows: bool = 
     """Every set of each size in ``ks`` through the engine; exact totals per size."""
     if not ks:
         return []
+    sim = enumeration_simulator(model, ks, devices, chunk_size)
+    return [enumerate_size(sim, index, k, keep_rows) for index, k in enumerate(ks)]
+
+
+def enumeration_simulator(model: Model, ks: list[int], devices=None,
+                          chunk_size: int = 8192) -> Simulator:
+    """A simulator whose point ``i`` is every set of size ``ks[i]`` (one compiled program)."""
     n = model.packing.n_leaves
     params = [enumeration_params(n, k, max(ks)) for k in ks]
     biggest = max(math.comb(n, k) for k in ks)
     chunk = min(chunk_size, max(256, 1 << (biggest - 1).bit_length()))
-    sim = Simulator(model, chunk_size=chunk, devices=devices, sampling=(unrank, params))
-    key = jax.random.key(model.config.run.seed)  # unused by the sets; the phase is fixed
-    out = []
-    for index, k in enumerate(ks):
-        exact, total = Exact(k), math.comb(n, k)
-        previous = None
-        for start in range(0, total + sim.chunk_size, sim.chunk_size):
-            # Launch the next chunk before folding this one: the device does not wait.
-            launched = sim._launch(key, start, total, index) if start < total else None
-            if previous is not None:
-                first, pending = previous
-                rows, _, _ = jax.device_get(sim._complete(pending))
-                valid = min(sim.chunk_size, total - first)
-                exact.add({name: np.asarray(v)[:valid] for name, v in rows.items()}, first, n,
-                          keep_rows)
-            previous = None if launched is None else (start, launched)
-        out.append(exact)
-    return out
+    return Simulator(model, chunk_size=chunk, devices=devices, sampling=(unrank, params))
+
+
+def enumerate_size(sim: Simulator, index: int, k: int, keep_rows: bool = False) -> Exact:
+    """Point ``index`` of an :func:`enumeration_simulator`: every set of size ``k``."""
+    n = sim.model.packing.n_leaves
+    key = jax.random.key(sim.model.config.run.seed)  # unused by the sets; the phase is fixed
+    exact, total = Exact(k), math.comb(n, k)
+    previous = None
+    for start in range(0, total + sim.chunk_size, sim.chunk_size):
+        # Launch the next chunk before folding this one: the device does not wait.
+        launched = sim._launch(key, start, total, index) if start < total else None
+        if previous is not None:
+            first, pending = previous
+            rows, _, _ = jax.device_get(sim._complete(pending))
+            valid = min(sim.chunk_size, total - first)
+            exact.add({name: np.asarray(v)[:valid] for name, v in rows.items()}, first, n,
+                      keep_rows)
+        previous = None if launched is None else (start, launched)
+    return exact
 
 
 def guarantee(model: Model, max_k: int | None = None, budget: int = DEFAULT_BUDGET,
-              search: Search | None = None, devices=None) -> dict:
-    """The document of ``mcres guarantee`` (``guarantee.json``)."""
+              search: Search | None = None, devices=None, find: bool = True) -> dict:
+    """The document of ``mcres guarantee`` (``guarantee.json``); ``find=False`` skips the
+    search for the smallest defeating set (an enumeration's witness still counts)."""
     if not 1 <= budget <= MAX_SETS:
         raise ConfigError("--budget", f"must be in 1..{MAX_SETS}, got {budget}")
     model = fixed_phase(model)
@@ -159,7 +176,10 @@ def guarantee(model: Model, max_k: int | None = None, budget: int = DEFAULT_BUDG
         proved = e.k
     witness = next((e.witness for e in exact if e.witness is not None), None)
     t1 = time.perf_counter()
-    found = smallest_defeating_set(model, search or Search(), known=witness)
+    if find:
+        found = smallest_defeating_set(model, search or Search(), known=witness)
+    else:
+        found = Found(witness, 0, None if witness is None else len(witness))
     search_s = time.perf_counter() - t1
     sets = sum(e.sets for e in exact)
     size = len(found.ids) if found.ids is not None else None
