@@ -10,6 +10,8 @@ The Python API, for notebooks::
     result.frame()                                 # pandas: one row per point
     mcres.scenario(model, failed=[3, 17, 42]).moves        # one scenario through the rules
     mcres.check(config).outcome                    # the config's expect: list, judged
+    mcres.compare(mcres.policy_variants(config, ["lending=false"]))  # paired, same trials
+    mcres.guarantee(model, max_k=2)["exact"]       # every failure set of size 1 and 2
     mcres.write_report("reports/uh")               # report.html and report.pdf of a run folder
 
 The pipeline, one package per step: :mod:`mcres.config` -> :mod:`mcres.geometry` (packing,
@@ -41,6 +43,9 @@ _API = {
     "scenario": "mcres.api",
     "simulate": "mcres.sim.simulate",
     "check": "mcres.outputs.gate",
+    "compare": "mcres.sim.compare",
+    "policy_variants": "mcres.sim.compare",
+    "guarantee": "mcres.sim.guarantee",
     "write_report": "mcres.outputs.report.build",
     "write_run": "mcres.outputs.runs",
 }

@@ -49,6 +49,10 @@ from ..util.files import atomic_write
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
 
 
+#: The ``point`` of a verdict judged over every failure set (SPEC 10), not at a sweep point.
+EVERY_SET = {"model": "every_set"}
+
+
 #: ``mcres check`` exit codes: all pass, any fails, none fails but some are undecided.
 EXIT_CODES = {PASS: 0, FAIL: 1, INCONCLUSIVE: 3}
 
@@ -290,13 +294,15 @@ def _exact_verdicts(model: Model, claims: list) -> list[Verdict]:
             high = found["size"] if found else model.packing.n_leaves + 1
             b = Bounds(float(high), float(doc["lower_bound"]["k"] + 1), float(high))
             checked = doc["sets_checked"]
-        out.append(Verdict(e.metric, e.op, e.value, e.confidence, None, {"model": "every_set"},
+        out.append(Verdict(e.metric, e.op, e.value, e.confidence, None, EVERY_SET,
                            checked, 1.0, b.estimate, b.low, b.high,
                            verdict(e.op, e.value, b.low, b.high)))
     return out
 
 
 def _where(config: Config, v: Verdict) -> str:
+    if v.point == EVERY_SET:
+        return "every set"
     if v.at is None:
         return "headline"
     return f"{config.sweep.param.split('.', 1)[1]}={v.at:g}"

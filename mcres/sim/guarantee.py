@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from .. import __version__
-from ..config import ConfigError
+from ..config import Config, ConfigError
 from ..engine.combinations import MAX_SETS, enumeration_params, unrank, unrank_host
 from ..geometry.levels import quality_unit
 from .defeat import Found, Search, smallest_defeating_set
@@ -158,13 +158,13 @@ def enumerate_size(sim: Simulator, index: int, k: int, keep_rows: bool = False) 
     return exact
 
 
-def guarantee(model: Model, max_k: int | None = None, budget: int = DEFAULT_BUDGET,
+def guarantee(model: Model | Config, max_k: int | None = None, budget: int = DEFAULT_BUDGET,
               search: Search | None = None, devices=None, find: bool = True) -> dict:
     """The document of ``mcres guarantee`` (``guarantee.json``); ``find=False`` skips the
     search for the smallest defeating set (an enumeration's witness still counts)."""
     if not 1 <= budget <= MAX_SETS:
         raise ConfigError("--budget", f"must be in 1..{MAX_SETS}, got {budget}")
-    model = fixed_phase(model)
+    model = fixed_phase(model if isinstance(model, Model) else Model(model))
     n, tables = model.packing.n_leaves, model.tables
     t0 = time.perf_counter()
     exact = enumerate_sets(model, sizes_within(n, max_k, budget), devices=devices)
