@@ -195,9 +195,10 @@ def _print_table(result) -> None:
 def cmd_plan(args) -> int:
     from .geometry.packing import build_packing
 
-    packing = build_packing(load_config(args.config))
+    config = load_config(args.config)
+    packing = build_packing(config)
     if args.json:
-        print(json.dumps(packing.document()))
+        print(json.dumps(packing.document(config.area.frame)))
     else:
         counts = ", ".join(f"level {l}: {c}" for l, c in packing.counts().items())
         print(f"{packing.n_leaves} UAVs; leaf side {packing.leaf_side:g} m; "

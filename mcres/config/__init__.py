@@ -1,4 +1,5 @@
-"""The config: schema, loading, and the metric names the schema and the gate share."""
+"""The config: schema, loading, areas on the map, and the metric names the schema and the gate
+share."""
 
 from .errors import ConfigError
 from .loading import load_config, parse_config
@@ -11,6 +12,7 @@ from .schema import (
                      Expectation,
                      Fraction,
                      KOfN,
+                     Origin,
                      Packing,
                      Ring,
                      Run,
@@ -20,7 +22,7 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
+           "KOfN", "Origin", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
            "parse_config"]
 
 

@@ -21,8 +21,11 @@ def _reject_tags(text: str, source: str) -> None:
             raise ConfigError(source, f"YAML tags are not allowed ({tag} at line {mark.line + 1})")
 
 
-def parse_config(text: str, name: str = "run", source: str = "config") -> Config:
-    """Validate YAML ``text``; ``name`` is the run name used when the file gives none."""
+def parse_config(text: str, name: str = "run", source: str = "config",
+                 folder: str | Path | None = None) -> Config:
+    """Validate YAML ``text``; ``name`` is the run name used when the file gives none;
+    ``folder`` is where relative paths in it (``area.geojson``) start (default: the current
+    directory)."""
     try:
         _reject_tags(text, source)
         data = yaml.safe_load(text)
@@ -37,7 +40,8 @@ def parse_config(text: str, name: str = "run", source: str = "config") -> Config
         raise ConfigError(source, f"expected a mapping of keys, got {type(data).__name__}")
     data.setdefault("name", name)
     try:
-        return Config.model_validate(data)
+        return Config.model_validate(
+            data, context={"folder": Path(folder) if folder is not None else None})
     except ValidationError as err:
         raise _as_config_error(err) from None
 
@@ -57,4 +61,4 @@ def load_config(path: str | Path) -> Config:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
         raise ConfigError(str(path), f"is not UTF-8 text (byte {err.start})") from None
-    return parse_config(text, name=path.stem, source=str(path))
+    return parse_config(text, name=path.stem, source=str(path), folder=path.parent)

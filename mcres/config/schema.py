@@ -14,13 +14,16 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from .errors import ConfigError
+from .geography import GeoFrame, origin_frame, project_rings, read_geojson_area
 from .metrics import expectation_problems
 
 GRAVITY = 9.80665  # m/s^2
@@ -51,10 +54,80 @@ class Ring(_Model):
         return list(zip(self.x, self.y))
 
 
+class Origin(_Model):
+    """Where a metric area's local ``(0, 0)`` lies on the map, WGS 84 degrees."""
+
+    lat: float = Field(ge=-90, le=90, allow_inf_nan=False)
+    lon: float = Field(ge=-180, le=180, allow_inf_nan=False)
+
+
+def _located(err: ConfigError, within: str, value: Any = None) -> ValidationError:
+    """A ConfigError of a nested model as a ValidationError at its own location, so that the
+    message names ``area.crs`` rather than ``area`` (pydantic prefixes the parents)."""
+    path = err.field.removeprefix(within).removeprefix(".")
+    loc = tuple(int(p) if p.isdigit() else p for p in path.split(".") if p)
+    return ValidationError.from_exception_data("Area", [InitErrorDetails(
+        type=PydanticCustomError("value_error", "{problem}", {"problem": err.problem}),
+        loc=loc, input=value)])
+
+
 class Area(Ring):
-    """The area to keep covered, metres (x east, y north), minus optional no-deployment holes."""
+    """The area to keep covered, minus optional no-deployment holes (SPEC 1 and 11).
+
+    Metres (x east, y north) by default; with ``crs`` the coordinates are in that CRS
+    (``x`` longitude, ``y`` latitude for EPSG:4326) and are projected to local metres
+    (:mod:`mcres.config.geography`); ``geojson`` reads them from a file. ``origin`` anchors a
+    metric area on the map, for exports.
+    """
 
     holes: list[Ring] = []
+    crs: str | None = Field(None, description="absent: local metres")
+    project_to: str | None = Field(None, description="metric CRS; absent: the centroid's UTM zone")
+    origin: Origin | None = Field(None, description="lat/lon of local (0, 0), metric areas only")
+    _frame: GeoFrame | None = PrivateAttr(None)
+    _local: "Area | None" = PrivateAttr(None)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _read_file(cls, data: Any, info: ValidationInfo) -> Any:
+        if not (isinstance(data, dict) and "geojson" in data):
+            return data
+        folder = (info.context or {}).get("folder")
+        try:
+            return read_geojson_area(data, folder)
+        except ConfigError as err:
+            raise _located(err, "area", data.get("geojson")) from None
+
+    @model_validator(mode="after")
+    def _place(self) -> "Area":
+        if self.crs is None:
+            if self.project_to is not None:
+                raise _located(ConfigError("project_to", "needs area.crs (the coordinates' "
+                                           "CRS); a metric area is already projected"), "")
+            if self.origin is not None:
+                self._frame = origin_frame(self.origin.lat, self.origin.lon)
+            return self
+        if self.origin is not None:
+            raise _located(ConfigError("origin", "is for metric areas only; an area with "
+                                       "area.crs is already on the map"), "")
+        rings = [(self.x, self.y)] + [(h.x, h.y) for h in self.holes]
+        try:
+            self._frame, local = project_rings(self.crs, self.project_to, rings)
+        except ConfigError as err:
+            raise _located(err, "area") from None
+        (x, y), holes = local[0], local[1:]
+        self._local = Area(x=x, y=y, holes=[Ring(x=hx, y=hy) for hx, hy in holes])
+        return self
+
+    @property
+    def frame(self) -> GeoFrame | None:
+        """Local metres <-> lon/lat, or None for a metric area without ``origin``."""
+        return self._frame
+
+    @property
+    def local(self) -> "Area":
+        """The area in local metres (itself for a metric area): what the packing uses."""
+        return self if self._local is None else self._local
 
 
 class Vehicle(_Model):

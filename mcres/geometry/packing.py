@@ -135,11 +135,13 @@ class Packing:
             out[inside, k] = lookup[j[inside], i[inside]]
         return out
 
-    def document(self) -> dict:
+    def document(self, frame=None) -> dict:
         """The packing as ``mcres plan --json`` prints it: leaves (id, cell, centre, side,
-        weight), cells per level, grid origin and leaf side (metres, m^2)."""
+        weight), cells per level, grid origin and leaf side (metres, m^2); with a
+        :class:`~mcres.config.geography.GeoFrame`, every leaf's centre also as ``lonlat``
+        (degrees) and the frame as ``geo`` (SPEC 11)."""
         centers = self.centers(1)
-        return {
+        doc = {
             "leaves": [
                 {"id": u, "i": int(i), "j": int(j), "center": [float(x), float(y)],
                  "side": self.leaf_side, "weight": float(w)}
@@ -149,6 +151,12 @@ class Packing:
             "origin": [self.origin, self.origin],
             "leaf_side": self.leaf_side,
         }
+        if frame is not None:
+            lon, lat = frame.to_lonlat(centers[:, 0], centers[:, 1])
+            for leaf, a, b in zip(doc["leaves"], lon, lat):
+                leaf["lonlat"] = [float(a), float(b)]
+            doc["geo"] = frame.document()
+        return doc
 
     def leaf_boxes(self) -> np.ndarray:
         """Shapely boxes of the deployed leaves."""
@@ -163,11 +171,12 @@ def _sorted_cells(ij: np.ndarray) -> np.ndarray:
 
 def build_packing(config: Config) -> Packing:
     """Pack ``config.area`` with squares (SPEC 1); raises ConfigError for unusable input."""
-    polygon = area_polygon(config.area)
+    area = config.area.local  # a map area runs in local metres (SPEC 11)
+    polygon = area_polygon(area)
     levels = config.packing.levels
     r_min = config.vehicle.min_loiter_radius
     a = leaf_side(r_min, levels, config.packing.leaf_side)
-    xs, ys = np.asarray(config.area.x), np.asarray(config.area.y)
+    xs, ys = np.asarray(area.x), np.asarray(area.y)
     m = float(min(xs.min(), ys.min()))
     root_side = a * 2**levels
     roots = (

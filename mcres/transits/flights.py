@@ -123,4 +123,5 @@ def default_base(config):
     """The config's base, or the area's south-west corner heading east."""
     if config.base is not None:
         return config.base
-    return Base(x=min(config.area.x), y=min(config.area.y), heading=0.0)
+    area = config.area.local  # metres, also for an area given on the map
+    return Base(x=min(area.x), y=min(area.y), heading=0.0)
