@@ -267,10 +267,41 @@ def cmd_check(args) -> int:
     return result.exit_code
 
 
+def cmd_export(args) -> int:
+    config = load_config(args.config)
+    from .export.missions import geo_frame
+
+    geo_frame(config)  # an area with no place on the map: exit 2 before the heavy imports
+    failed = _ids(args.fail, "--fail") if args.fail is not None else None
+    if args.phase is not None and failed is None:
+        raise ConfigError("--phase", "is the phase at the failures: it needs --fail")
+    _prepare_jax(args)
+    from .export.folder import export
+    from .sim.model import Model
+
+    out, state = export(Model(config), args.format, args.out, failed, args.phase)
+    what = f"after losing {len(state.failed)} UAV(s)" if failed is not None else "the plan"
+    print(f"{len(state.missions)} missions ({what}) as {args.format} in {out}/")
+    return 0
+
+
 def _cache_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-cache", action="store_true",
                    help="neither read nor write the cache of compiled programs and arrival "
                         "tables (default: $MCRES_CACHE_DIR, else ~/.cache/mcres)")
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="missions for ground stations (QGC .plan, WPL) and GIS "
+                                      "layers (GeoJSON, KML) of the plan or a recovered state")
+    p.add_argument("config")
+    p.add_argument("--fail", help="comma-separated UAV ids: export the state after recovery")
+    p.add_argument("--phase", type=_phase, metavar="PHI",
+                   help="with --fail: level 1's phase at the failures, radians")
+    p.add_argument("--format", required=True, choices=("qgc", "wpl", "geojson", "kml"))
+    p.add_argument("--out", required=True, help="folder to write (replaced whole)")
+    _cache_flag(p)
+    p.set_defaults(func=cmd_export)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -313,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(p)
     p.set_defaults(func=cmd_scenario)
 
+    _add_export(sub)
     p = sub.add_parser("report", help="rebuild report.html and report.pdf of a run folder")
     p.add_argument("run_dir")
     _cache_flag(p)
