@@ -13,6 +13,7 @@ from ...geometry.levels import loiter_radius
 from ...geometry.packing import Packing
 from ...sim.accumulator import KINDS, Point
 from ...sim.scenario import Scenario
+from .cartography import add_map_furniture
 from .style import (
     ACTIVE_FILL,
     FAILED_COLOUR,
@@ -31,8 +32,11 @@ from .style import (
 
 
 @_styled
-def deployment_map(packing: Packing, vehicle: Vehicle, fig: FigureBase | None = None) -> FigureBase:
-    """The area, the packing squares of every level and the level-1 loiter circles (Fig. 4a).
+def deployment_map(packing: Packing, vehicle: Vehicle, fig: FigureBase | None = None,
+                   frame=None) -> FigureBase:
+    """The area, the packing squares of every level and the level-1 loiter circles (Fig. 4a),
+    with a scale bar and a north arrow; with the area's
+    :class:`~mcres.config.geography.GeoFrame` (``config.area.frame``), lon/lat ticks too.
 
     ``fig``, here and in every figure function: draw into this figure or subfigure instead
     of a new one."""
@@ -59,10 +63,11 @@ def deployment_map(packing: Packing, vehicle: Vehicle, fig: FigureBase | None = 
                           label=f"level-1 loiter circles: {packing.n_leaves} UAVs, "
                                 f"r = {r_min:g} m"))
     _frame_map(ax, packing, [(centres, r_min)])
+    add_map_furniture(ax, frame)
     coarse = [f"{counts[lv]} level-{lv}" for lv in range(2, packing.levels + 1)]
     ax.set_title(f"{packing.n_leaves} UAVs" + (
         f" under {', '.join(coarse[:-1])}{' and ' if len(coarse) > 1 else ''}{coarse[-1]} squares"
-        if coarse else ", one level"))
+        if coarse else ", one level"), pad=6 if frame is None else 16)  # above lon ticks
     fig.legend(handles=handles, loc="outside lower center", ncols=2, frameon=False, fontsize=8)
     return fig
 

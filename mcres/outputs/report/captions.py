@@ -46,8 +46,12 @@ def figure_specs(run: SavedRun, example: Example,
             "fig-deployment", "Deployment map",
             f"The area (black outline) packed with squares of every level, each level in its "
             f"own colour, and the {n} level-1 loiter circles of radius r_min = "
-            f"{vehicle.min_loiter_radius:g} m, one UAV per deployed leaf (the paper's Fig. 4a).",
-            lambda fig: figures.deployment_map(packing, vehicle, fig=fig)),
+            f"{vehicle.min_loiter_radius:g} m, one UAV per deployed leaf (the paper's Fig. 4a)"
+            f"; a scale bar and a north arrow" + (
+                f", and longitude / latitude ticks (top and right; the axes are metres of "
+                f"{run.config.area.frame.crs})." if run.config.area.frame is not None else "."),
+            lambda fig: figures.deployment_map(packing, vehicle, fig=fig,
+                                               frame=run.config.area.frame)),
         FigureSpec(
             "fig-scenario", "Example scenario",
             f"One failure scenario through the recovery rules, {example.why}: (a) the initial "
