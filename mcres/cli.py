@@ -269,9 +269,9 @@ def cmd_check(args) -> int:
 
 def cmd_export(args) -> int:
     config = load_config(args.config)
-    from .export.missions import geo_frame
+    from .config.geography import require_frame
 
-    geo_frame(config)  # an area with no place on the map: exit 2 before the heavy imports
+    require_frame(config.area)  # an area with no place on the map: exit 2 before JAX
     failed = _ids(args.fail, "--fail") if args.fail is not None else None
     if args.phase is not None and failed is None:
         raise ConfigError("--phase", "is the phase at the failures: it needs --fail")

@@ -192,11 +192,15 @@ def test_kml_parses_with_fastkml_and_holds_every_layer(request, tmp_path, which,
         assert ring.shape == (65, 3) and np.all(ring[:, 2] == altitude(model.config.vehicle, level))
 
 
-def test_an_area_with_no_place_on_the_map_exits_2_naming_area_origin(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "mcres.cli", "export", str(CONFIGS / "uh.yaml"),
-                           "--format", "qgc", "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True)
-    assert done.returncode == 2 and "area.origin" in done.stderr and "Traceback" not in done.stderr
+def test_an_area_with_no_place_on_the_map_exits_2_naming_area_origin_before_jax(tmp_path):
+    code = ("import sys\n"
+            "from mcres.cli import main\n"
+            f"code = main(['export', {str(CONFIGS / 'uh.yaml')!r}, '--format', 'qgc', "
+            f"'--out', {str(tmp_path / 'out')!r}])\n"
+            "print(code, ','.join(m for m in ('jax', 'scipy', 'matplotlib') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stdout.split() == ["2"], done.stdout + done.stderr
+    assert "area.origin: the area has no place on the map" in done.stderr
     assert not any(tmp_path.iterdir())  # nothing written
 
 

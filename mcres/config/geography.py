@@ -55,6 +55,14 @@ class GeoFrame:
         return {"crs": self.crs, "offset": list(self.offset), "origin": {"lat": lat, "lon": lon}}
 
 
+def require_frame(area) -> GeoFrame:
+    """The area's anchoring on the map, or ConfigError naming ``area.origin`` (exports)."""
+    if area.frame is None:
+        raise ConfigError("area.origin", "the area has no place on the map: give area.origin "
+                          "{lat, lon} (where its (0, 0) lies) or the area in lon/lat (area.crs)")
+    return area.frame
+
+
 def _plus(values, delta: float):
     if isinstance(values, (list, tuple)):
         return [v + delta for v in values]

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import Base, ConfigError
-from ..config.geography import GeoFrame
+from ..config import Base
+from ..config.geography import GeoFrame, require_frame
 from ..geometry.levels import altitude, loiter_radius
 from ..geometry.packing import Packing
 from ..sim.model import Model
@@ -57,15 +57,6 @@ class Fleet:
         return np.stack([np.asarray(lon), np.asarray(lat)], axis=-1)
 
 
-def geo_frame(config) -> GeoFrame:
-    """The config's anchoring on the map, or ConfigError naming ``area.origin``."""
-    frame = config.area.frame
-    if frame is None:
-        raise ConfigError("area.origin", "the area has no place on the map: give area.origin "
-                          "{lat, lon} (where its (0, 0) lies) or the area in lon/lat (area.crs)")
-    return frame
-
-
 def _nearest_on_circle(center: np.ndarray, radius: float, start: np.ndarray) -> tuple:
     away = np.asarray(start, float) - center
     norm = float(np.hypot(*away))
@@ -77,7 +68,7 @@ def fleet(model: Model, failed: list[int] | None = None, phase: float | None = N
     """The missions of the plan, or with ``failed`` of the state after recovery (level 1's
     phase at the failures ``phase``, radians; default as ``mcres scenario``)."""
     config, packing = model.config, model.packing
-    frame, base = geo_frame(config), default_base(config)
+    frame, base = require_frame(config.area), default_base(config)
     n, vehicle = packing.n_leaves, config.vehicle
     leaf = packing.centers(1)
     level = [1] * n
