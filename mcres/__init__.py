@@ -11,13 +11,15 @@ The Python API, for notebooks::
     mcres.scenario(model, failed=[3, 17, 42]).moves        # one scenario through the rules
     mcres.check(config).outcome                    # the config's expect: list, judged
     mcres.write_report("reports/uh")               # report.html and report.pdf of a run folder
+    mcres.write_export(model, "qgc", "missions/")  # missions per UAV (an area on the map)
 
 The pipeline, one package per step: :mod:`mcres.config` -> :mod:`mcres.geometry` (packing,
 Dubins paths) -> :mod:`mcres.engine` (tables, failures, rules, the chunk program) ->
 :mod:`mcres.transits` (arrival times) -> :mod:`mcres.sim` (model, simulator, accumulators,
 statistics) -> :mod:`mcres.outputs` (run folder, report, figures, gate); the plain oracle is
-:mod:`mcres.reference`. The names below are imported on first use, so ``import mcres`` (and
-``mcres --help``) does not start JAX.
+:mod:`mcres.reference`; exports for autopilots and GIS tools are :mod:`mcres.export`. The
+names below are imported on first use, so ``import mcres`` (and ``mcres --help``) does not
+start JAX.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ _API = {
     "check": "mcres.outputs.gate",
     "write_report": "mcres.outputs.report.build",
     "write_run": "mcres.outputs.runs",
+    "write_export": "mcres.export.folder",
 }
 
 __all__ = sorted(_API)

@@ -276,10 +276,10 @@ def cmd_export(args) -> int:
     if args.phase is not None and failed is None:
         raise ConfigError("--phase", "is the phase at the failures: it needs --fail")
     _prepare_jax(args)
-    from .export.folder import export
+    from .export.folder import write_export
     from .sim.model import Model
 
-    out, state = export(Model(config), args.format, args.out, failed, args.phase)
+    out, state = write_export(Model(config), args.format, args.out, failed, args.phase)
     what = f"after losing {len(state.failed)} UAV(s)" if failed is not None else "the plan"
     print(f"{len(state.missions)} missions ({what}) as {args.format} in {out}/")
     return 0

@@ -16,7 +16,7 @@ from shapely.geometry import Polygon, shape
 
 from mcres.config import Transitions, load_config
 from mcres.export import folder as export_folder
-from mcres.export.folder import export
+from mcres.export.folder import write_export as export
 from mcres.geometry.levels import altitude, loiter_radius
 from mcres.sim.model import Model
 from mcres.sim.scenario import scenario_document, scenarios

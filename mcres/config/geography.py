@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from .errors import ConfigError
@@ -31,23 +32,15 @@ class GeoFrame:
 
     crs: str
     offset: tuple[float, float] = (0.0, 0.0)
-    _transformers: dict = field(default_factory=dict, compare=False, repr=False)
-
-    def _transformer(self, inverse: bool):
-        if inverse not in self._transformers:
-            from pyproj import Transformer
-
-            pair = (self.crs, "EPSG:4326") if inverse else ("EPSG:4326", self.crs)
-            self._transformers[inverse] = Transformer.from_crs(*pair, always_xy=True)
-        return self._transformers[inverse]
 
     def to_lonlat(self, x, y):
         """Local metres to (longitude, latitude) in degrees; scalars or arrays."""
-        return self._transformer(True).transform(_plus(x, self.offset[0]), _plus(y, self.offset[1]))
+        return _transformer(self.crs, "EPSG:4326").transform(_plus(x, self.offset[0]),
+                                                             _plus(y, self.offset[1]))
 
     def from_lonlat(self, lon, lat):
         """(longitude, latitude) in degrees to local metres; scalars or arrays."""
-        px, py = self._transformer(False).transform(lon, lat)
+        px, py = _transformer("EPSG:4326", self.crs).transform(lon, lat)
         return _plus(px, -self.offset[0]), _plus(py, -self.offset[1])
 
     def document(self) -> dict:
@@ -61,6 +54,15 @@ def require_frame(area) -> GeoFrame:
         raise ConfigError("area.origin", "the area has no place on the map: give area.origin "
                           "{lat, lon} (where its (0, 0) lies) or the area in lon/lat (area.crs)")
     return area.frame
+
+
+@lru_cache(maxsize=32)
+def _transformer(source: str, target: str):
+    # Built once per pair (tens of milliseconds each) and kept out of the frame, so that a
+    # config stays a plain value that copies and pickles.
+    from pyproj import Transformer
+
+    return Transformer.from_crs(source, target, always_xy=True)
 
 
 def _plus(values, delta: float):

@@ -46,7 +46,7 @@ def index_csv(state: Fleet, where: dict) -> str:
     return buffer.getvalue()
 
 
-def export(model: Model, fmt: str, out: str | Path, failed: list[int] | None = None,
+def write_export(model: Model, fmt: str, out: str | Path, failed: list[int] | None = None,
            phase: float | None = None) -> tuple[Path, Fleet]:
     """Write ``fmt`` (one of :data:`FORMATS`) of the plan, or with ``failed`` of the state
     after recovery, into ``out`` (replaced whole, swapped in only when complete)."""
