@@ -14,3 +14,4 @@ packing: {levels: 4, leaf_side: paper, keep: overlap}
 failures: {model: iid, p: 0.1}
 sweep: {param: failures.p, values: [0.0, 0.05, 0.1, 0.2, 0.3]}
 run: {trials: 10000, seed: 1}
+base: {lat: 52.2039, lon: 0.1141, heading: 0}   # the take-off field west of the site: home

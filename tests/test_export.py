@@ -127,6 +127,8 @@ def test_qgc_plans_have_qgroundcontrols_structure_and_the_area_as_fences(campus,
         loiter = loader.wp(2)
         center = campus.packing.centers(1)[int(row["uav"])]
         assert local(campus, loiter.y, loiter.x) == pytest.approx(center, abs=HALF_METRE)
+        # Home is the config's base, given there in lat/lon.
+        assert plan["mission"]["plannedHomePosition"] == pytest.approx([52.2039, 0.1141, 0.0], abs=1e-9)
         fences = plan["geoFence"]["polygons"]
         assert [f["inclusion"] for f in fences] == [True, False]  # the area, then its lake
         rings = [local(campus, [p[1] for p in f["polygon"]], [p[0] for p in f["polygon"]])

@@ -126,3 +126,24 @@ def test_a_self_intersecting_lonlat_area_and_a_bad_geojson_exit_2_naming_the_fie
                               capture_output=True, text=True)
         assert done.returncode == 2 and message in done.stderr, done.stderr
         assert "Traceback" not in done.stderr
+
+
+def test_a_base_in_lonlat_is_placed_in_local_metres():
+    from mcres.transits.flights import default_base
+
+    config = load_config(CONFIGS / "campus_geo.yaml")
+    base = default_base(config)
+    assert config.area.frame.to_lonlat(base.x, base.y) == pytest.approx((0.1141, 52.2039), abs=1e-10)
+    assert base.x < 0  # west of the site, whose outline starts at x >= 0
+
+
+@pytest.mark.parametrize("area, base, field, problem", [
+    ({"x": [0, 1000, 1000], "y": [0, 0, 1000]}, {"lat": 1, "lon": 2}, "base.lat", "needs an area on the map"),
+    (HOUSTON, {"lat": 29.72, "lon": -95.35, "x": 0}, "base", "not both"),
+    (HOUSTON, {"lat": 29.72}, "base", "lat and lon go together"),
+    (HOUSTON, {"x": 0}, "base", "x and y are required"),
+])
+def test_a_bad_base_is_named(area, base, field, problem):
+    with pytest.raises(ConfigError) as err:
+        parse_config(yaml.safe_dump({"area": area, "base": base}) + VEHICLE)
+    assert err.value.field == field and problem in err.value.problem

@@ -227,11 +227,26 @@ class Transitions(_Model):
 
 
 class Base(_Model):
-    """Where the fleet takes off for its initial deployment (ground level, z = 0)."""
+    """Where the fleet takes off for its initial deployment (ground level, z = 0): local
+    metres ``x``, ``y``, or ``lat``, ``lon`` (WGS 84 degrees) for an area on the map."""
 
-    x: FiniteFloat
-    y: FiniteFloat
+    x: FiniteFloat | None = None
+    y: FiniteFloat | None = None
+    lat: float | None = Field(None, ge=-90, le=90, allow_inf_nan=False)
+    lon: float | None = Field(None, ge=-180, le=180, allow_inf_nan=False)
     heading: FiniteFloat = Field(0.0, description="radians, counter-clockwise from +x (east)")
+
+    @model_validator(mode="after")
+    def _one_place(self) -> "Base":
+        metric = [k for k in ("x", "y") if getattr(self, k) is not None]
+        geo = [k for k in ("lat", "lon") if getattr(self, k) is not None]
+        if metric and geo:
+            raise ValueError("give either x, y (metres) or lat, lon (degrees), not both")
+        if geo and len(geo) < 2:
+            raise ValueError("lat and lon go together")
+        if not geo and len(metric) < 2:
+            raise ValueError("x and y are required (or lat and lon, for an area on the map)")
+        return self
 
 
 class Expectation(_Model):
@@ -288,6 +303,13 @@ class Config(_Model):
                 type(self.failures).model_validate(point)
             except ValidationError as err:
                 raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
+        return self
+
+    @model_validator(mode="after")
+    def _base_on_the_map(self) -> "Config":
+        if self.base is not None and self.base.lat is not None and self.area.frame is None:
+            raise _located(ConfigError("base.lat", "a base in lat/lon needs an area on the map "
+                                       "(area.crs, area.geojson or area.origin)"), "")
         return self
 
     @model_validator(mode="after")

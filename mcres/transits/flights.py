@@ -120,8 +120,12 @@ def deployment(motion: Motion, packing, base) -> Flights:
 
 
 def default_base(config):
-    """The config's base, or the area's south-west corner heading east."""
-    if config.base is not None:
-        return config.base
+    """The config's base in local metres, or the area's south-west corner heading east."""
+    base = config.base
+    if base is not None and base.lat is not None:  # SPEC 11: a base on the map
+        x, y = config.area.frame.from_lonlat(base.lon, base.lat)
+        return Base(x=float(x), y=float(y), heading=base.heading)
+    if base is not None:
+        return base
     area = config.area.local  # metres, also for an area given on the map
     return Base(x=min(area.x), y=min(area.y), heading=0.0)
