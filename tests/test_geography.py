@@ -140,8 +140,9 @@ def test_a_base_in_lonlat_is_placed_in_local_metres():
 @pytest.mark.parametrize("area, base, field, problem", [
     ({"x": [0, 1000, 1000], "y": [0, 0, 1000]}, {"lat": 1, "lon": 2}, "base.lat", "needs an area on the map"),
     (HOUSTON, {"lat": 29.72, "lon": -95.35, "x": 0}, "base", "not both"),
-    (HOUSTON, {"lat": 29.72}, "base", "lat and lon go together"),
-    (HOUSTON, {"x": 0}, "base", "x and y are required"),
+    (HOUSTON, {"lat": 29.72}, "base.lon", "lat and lon go together"),
+    (HOUSTON, {"x": 0}, "base.y", "required key is missing"),
+    (HOUSTON, {"heading": 0}, "base.x", "required key is missing"),
 ])
 def test_a_bad_base_is_named(area, base, field, problem):
     with pytest.raises(ConfigError) as err:

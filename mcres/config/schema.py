@@ -242,10 +242,15 @@ class Base(_Model):
         geo = [k for k in ("lat", "lon") if getattr(self, k) is not None]
         if metric and geo:
             raise ValueError("give either x, y (metres) or lat, lon (degrees), not both")
+        # The missing coordinate is named (base.y), as pydantic names a missing key.
         if geo and len(geo) < 2:
-            raise ValueError("lat and lon go together")
+            missing = "lon" if geo == ["lat"] else "lat"
+            raise _located(ConfigError(missing, "required key is missing (lat and lon go "
+                                       "together)"), "")
         if not geo and len(metric) < 2:
-            raise ValueError("x and y are required (or lat and lon, for an area on the map)")
+            missing = "y" if metric == ["x"] else "x"
+            raise _located(ConfigError(missing, "required key is missing (x and y, or lat and "
+                                       "lon for an area on the map)"), "")
         return self
 
 
