@@ -13,13 +13,15 @@ The Python API, for notebooks::
     mcres.compare(mcres.policy_variants(config, ["lending=false"]))  # paired, same trials
     mcres.guarantee(model, max_k=2)["exact"]       # every failure set of size 1 and 2
     mcres.write_report("reports/uh")               # report.html and report.pdf of a run folder
+    mcres.write_export(model, "qgc", "missions/")  # missions per UAV (an area on the map)
 
 The pipeline, one package per step: :mod:`mcres.config` -> :mod:`mcres.geometry` (packing,
 Dubins paths) -> :mod:`mcres.engine` (tables, failures, rules, the chunk program) ->
 :mod:`mcres.transits` (arrival times) -> :mod:`mcres.sim` (model, simulator, accumulators,
 statistics) -> :mod:`mcres.outputs` (run folder, report, figures, gate); the plain oracle is
-:mod:`mcres.reference`. The names below are imported on first use, so ``import mcres`` (and
-``mcres --help``) does not start JAX.
+:mod:`mcres.reference`; exports for autopilots and GIS tools are :mod:`mcres.export`. The
+names below are imported on first use, so ``import mcres`` (and ``mcres --help``) does not
+start JAX.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ _API = {
     "guarantee": "mcres.sim.guarantee",
     "write_report": "mcres.outputs.report.build",
     "write_run": "mcres.outputs.runs",
+    "write_export": "mcres.export.folder",
 }
 
 __all__ = sorted(_API)

@@ -1,4 +1,5 @@
-"""The config: schema, loading, and the metric names the schema and the gate share."""
+"""The config: schema, loading, areas on the map, and the metric names the schema and the gate
+share."""
 
 from .errors import ConfigError
 from .loading import load_config, parse_config
@@ -11,6 +12,7 @@ from .schema import (
                      Expectation,
                      Fraction,
                      KOfN,
+                     Origin,
                      Packing,
                      Policy,
                      Ring,
@@ -21,7 +23,8 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Packing", "Policy", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
+           "KOfN", "Origin", "Packing", "Policy", "Ring", "Run", "Sweep", "Transitions", "Vehicle",
+           "load_config",
            "parse_config"]
 
 
