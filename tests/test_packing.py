@@ -59,7 +59,7 @@ def test_vertex_rule_can_miss_a_sliver():
     # A thin strip along a leaf edge: no leaf corner lies strictly inside it.
     text = """
 area: {x: [0, 400, 400, 0], y: [0, 0, 10, 10]}
-vehicle: {min_loiter_radius: 100}
+vehicle: {min_loiter_radius: 100, base_altitude: 100}
 packing: {levels: 2, keep: vertex}
 failures: {model: k_of_n, k: 0}
 """

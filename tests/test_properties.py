@@ -115,7 +115,9 @@ def configs(draw) -> str:
     r_min = draw(st.floats(lo, hi))
     text = json.dumps({
         "area": area,
-        "vehicle": {"min_loiter_radius": r_min, "speed": 0.5 * math.sqrt(r_min)},
+        # base_altitude = r_min: a 45-degree camera just sees the whole cell (issue 18)
+        "vehicle": {"min_loiter_radius": r_min, "base_altitude": r_min,
+                    "speed": 0.5 * math.sqrt(r_min)},
         "packing": {"levels": levels, "leaf_side": leaf_side, "keep": keep},
         "failures": {"model": "k_of_n", "k": 0},
     })

@@ -39,3 +39,34 @@ def quality_unit(levels: int) -> int:
 def footprint_radius(vehicle, level: int) -> float:
     """``r_c = h_l tan(theta)``, metres."""
     return altitude(vehicle, level) * math.tan(math.radians(vehicle.fov_deg))
+
+
+#: Relative tolerance of the footprint comparisons: tan(45°) is 0.9999999999999999 in floating
+#: point, and the paper's vehicle (r_min = h_1, 45°) sits exactly on the boundary.
+FOOTPRINT_RTOL = 1e-9
+
+
+def footprint(vehicle, leaf_side: float, level: int) -> dict:
+    """What the sensor sees of a level-``level`` cell over one loiter (issue 18), metres.
+
+    The footprint of radius ``r_c = h_l tan(theta)`` rides the circle of radius ``r_l`` around
+    the cell centre, so it sweeps the annulus between ``max(0, r_l - r_c)`` (the blind hole)
+    and ``r_l + r_c``. The cell is **seen** iff that annulus holds the whole cell: no blind
+    hole, and an outer radius of at least the cell's circumradius ``a_l / sqrt(2)``.
+    """
+    r, rc = loiter_radius(vehicle, level), footprint_radius(vehicle, level)
+    circumradius = leaf_side * scale(level) / math.sqrt(2.0)
+    hole = r - rc if r - rc > FOOTPRINT_RTOL * r else 0.0
+    outer = r + rc
+    return {"level": level, "loiter_radius": r, "altitude": altitude(vehicle, level),
+            "footprint_radius": rc, "blind_hole_radius": hole, "outer_radius": outer,
+            "cell_circumradius": circumradius,
+            "seen": hole == 0.0 and outer >= circumradius * (1 - FOOTPRINT_RTOL)}
+
+
+def smallest_fov_deg(vehicle, leaf_side: float, level: int = 1) -> float:
+    """The smallest field of view (degrees) for which a level-``level`` cell is seen:
+    ``atan(max(r_l, R_l - r_l) / h_l)`` with ``R_l`` the cell's circumradius."""
+    r, h = loiter_radius(vehicle, level), altitude(vehicle, level)
+    circumradius = leaf_side * scale(level) / math.sqrt(2.0)
+    return math.degrees(math.atan(max(r, circumradius - r) / h))

@@ -19,6 +19,7 @@ from shapely.geometry import Polygon
 from shapely.validation import explain_validity
 
 from ..config import Area, Config, ConfigError
+from .levels import footprint, smallest_fov_deg
 
 #: Hard cap on the number of leaf positions the packing grid may hold; beyond it the tables
 #: would not fit in memory on an ordinary machine.
@@ -58,6 +59,31 @@ def area_polygon(area: Area) -> Polygon:
     return polygon
 
 
+def check_footprints(vehicle, side: float, levels: int) -> list[dict]:
+    """Every level's :func:`~mcres.geometry.levels.footprint`; ConfigError unless each level's
+    cells are seen (``vehicle.fov_deg`` when level 1's are not, else ``packing.levels``)."""
+    rows = [footprint(vehicle, side, level) for level in range(1, levels + 1)]
+    if not rows[0]["seen"]:
+        first = rows[0]
+        # Rounded up, so that the angle printed is one that passes.
+        need = math.ceil(smallest_fov_deg(vehicle, side) * 1e4 - 1e-6) / 1e4
+        raise ConfigError(
+            "vehicle.fov_deg",
+            f"{vehicle.fov_deg:g} degrees cannot see the whole level-1 cell: the footprint "
+            f"r_c = h_1 tan(fov) = {first['footprint_radius']:.1f} m on the loiter circle of "
+            f"{first['loiter_radius']:g} m leaves a blind hole of radius "
+            f"{first['blind_hole_radius']:.1f} m around the cell centre; the smallest angle "
+            f"that sees it is {need:g} degrees (atan(max(r_1, a / sqrt(2) - r_1) / h_1))")
+    unseen = [row["level"] for row in rows if not row["seen"]]
+    if unseen:
+        raise ConfigError(
+            "packing.levels",
+            f"the cells of level {unseen[0]} are not seen by the sensor (blind hole "
+            f"{rows[unseen[0] - 1]['blind_hole_radius']:.1f} m), so levels {unseen[0]}.."
+            f"{levels} are unusable; use packing.levels <= {unseen[0] - 1}")
+    return rows
+
+
 def leaf_side(r_min: float, levels: int, rule: str) -> float:
     """Side ``a`` of a level-1 cell, metres (SPEC 1)."""
     if rule == "inscribed":
@@ -85,6 +111,7 @@ class Packing:
     roots: tuple[int, int]  # number of root squares along x and y
     cells: tuple[np.ndarray, ...]
     weights: np.ndarray  # area(leaf ∩ A), m^2, per leaf
+    footprints: tuple[dict, ...] = ()  # per level: what the sensor sees (check_footprints)
 
     @property
     def n_leaves(self) -> int:
@@ -148,6 +175,7 @@ class Packing:
             "cells": {str(level): count for level, count in self.counts().items()},
             "origin": [self.origin, self.origin],
             "leaf_side": self.leaf_side,
+            "footprints": [dict(row) for row in self.footprints],
         }
 
     def leaf_boxes(self) -> np.ndarray:
@@ -167,6 +195,7 @@ def build_packing(config: Config) -> Packing:
     levels = config.packing.levels
     r_min = config.vehicle.min_loiter_radius
     a = leaf_side(r_min, levels, config.packing.leaf_side)
+    footprints = check_footprints(config.vehicle, a, levels)
     xs, ys = np.asarray(config.area.x), np.asarray(config.area.y)
     m = float(min(xs.min(), ys.min()))
     root_side = a * 2**levels
@@ -224,4 +253,5 @@ def build_packing(config: Config) -> Packing:
         roots=roots,
         cells=tuple(cells),
         weights=leaf_weight,
+        footprints=tuple(footprints),
     )
