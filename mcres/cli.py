@@ -177,6 +177,10 @@ def _print_table(result) -> None:
     frame = result.frame()
     params = [c for c in frame.columns if c.startswith("params.") and c != "params.model"]
     table = frame[params].rename(columns=lambda c: c.removeprefix("params."))
+    for column in (c for c in frame.columns if c.startswith("design.values.")):
+        table[column.removeprefix("design.values.")] = frame[column]  # a design sweep's point
+    if "design.uavs" in frame:
+        table["UAVs"] = frame["design.uavs"]
     table["success"] = frame["success.rate"].map("{:.4f}".format)
     table["95% CI"] = [f"[{lo:.4f}, {hi:.4f}]" for lo, hi in
                        zip(frame["success.ci_low"], frame["success.ci_high"])]

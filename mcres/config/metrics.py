@@ -56,16 +56,39 @@ def parse_metric(name: str, levels: int) -> tuple[str, int | None]:
     return base, int(suffix)
 
 
-def point_index(config: Config, at: float | None) -> int:
-    """The index in ``config.failure_points()`` of an expectation's ``at`` (0: headline)."""
+def point_index(config: Config, at) -> int:
+    """The index in ``config.failure_points()`` of an expectation's ``at`` (0: headline); for a
+    design sweep (issue 18), the index in ``config.design_points()``."""
     if at is None:
         return 0
     if config.sweep is None:
-        raise ConfigError("at", f"at = {at:g} names a sweep value, but the config has no sweep")
-    if at not in config.sweep.values:
-        values = ", ".join(f"{v:g}" for v in config.sweep.values)
-        raise ConfigError("at", f"{at:g} is not one of the sweep values ({values})")
-    return 1 + config.sweep.values.index(at)
+        raise ConfigError("at", f"at = {_shown(at)} names a sweep value, but the config has no sweep")
+    axes = config.sweep_axes
+    if not isinstance(at, dict):
+        if len(axes) > 1:
+            raise ConfigError("at", "a grid point is a mapping of every swept parameter to its "
+                                    "value, e.g. {" + ", ".join(f"{a.param}: {a.values[0]}"
+                                                               for a in axes) + "}")
+        at = {axes[0].param: at}
+    names = [a.param for a in axes]
+    if sorted(at) != sorted(names):
+        raise ConfigError("at", f"names {', '.join(sorted(at))}; the sweep's parameters are "
+                                f"{', '.join(names)}")
+    index = 0
+    for axis in axes:
+        value = at[axis.param]
+        if value not in axis.values:
+            values = ", ".join(_shown(v) for v in axis.values)
+            raise ConfigError("at", f"{_shown(value)} is not one of the sweep values of "
+                                    f"{axis.param} ({values})")
+        index = index * len(axis.values) + axis.values.index(value)
+    return 1 + index
+
+
+def _shown(value) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}: {_shown(v)}" for k, v in value.items()) + "}"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def expectation_problems(config: Config) -> list[tuple[int, str, str]]:

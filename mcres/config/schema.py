@@ -7,6 +7,7 @@ degrees in the file (converted where used), seconds.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Annotated, Any, Literal, Union
 
@@ -121,9 +122,21 @@ SWEEPABLE = {
 }
 
 
+#: A value a sweep gives a parameter: a number, a flag (``transitions.enabled``) or a word
+#: (``packing.leaf_side``); the point's config decides whether it fits.
+SweepValue = Union[bool, FiniteFloat, str]
+
+
+#: Blocks a sweep may not vary: the run settings are shared by every point, and the sweep and
+#: the gate's claims describe the points rather than being part of one.
+UNSWEEPABLE = ("name", "area", "run", "sweep", "expect")
+
+
 class Sweep(_Model):
+    """One sweep axis: ``param`` is a dotted path into the config (``vehicle.speed``)."""
+
     param: str
-    values: list[FiniteFloat] = Field(min_length=1)
+    values: list[SweepValue] = Field(min_length=1)
 
 
 class Run(_Model):
@@ -172,7 +185,7 @@ class Expectation(_Model):
     op: Literal[">=", "<="]
     value: FiniteFloat
     confidence: float = Field(0.95, gt=0, lt=1)
-    at: FiniteFloat | None = None
+    at: FiniteFloat | dict[str, SweepValue] | None = None
 
 
 class Config(_Model):
@@ -184,7 +197,8 @@ class Config(_Model):
     vehicle: Vehicle
     packing: Packing = Packing()
     failures: Failures
-    sweep: Sweep | None = None
+    # One axis, or up to two (a grid); see :meth:`design_points`.
+    sweep: Sweep | Annotated[list[Sweep], Field(min_length=1, max_length=2)] | None = None
     run: Run = Run()
     transitions: Transitions = Transitions()
     base: Base | None = None  # absent: the area's south-west corner, heading east
@@ -202,6 +216,17 @@ class Config(_Model):
     def _sweep_fits_model(self) -> "Config":
         if self.sweep is None:
             return self
+        if not self.design:
+            return self._failure_sweep_fits()
+        for k, axis in enumerate(self.sweep_axes):
+            _check_sweep_path(self, axis.param)
+            if [a.param for a in self.sweep_axes].count(axis.param) > 1:
+                raise ValueError(f"sweep.{k}.param {axis.param!r} is swept twice")
+        for values in itertools.product(*(a.values for a in self.sweep_axes)):
+            self._design_config(dict(zip((a.param for a in self.sweep_axes), values)))
+        return self
+
+    def _failure_sweep_fits(self) -> "Config":
         model = self.failures.model
         allowed = [f"failures.{p}" for p in SWEEPABLE[model]]
         if self.sweep.param not in allowed:
@@ -214,8 +239,50 @@ class Config(_Model):
             try:
                 type(self.failures).model_validate(point)
             except ValidationError as err:
-                raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
+                shown = f"{value:g}" if isinstance(value, float) else repr(value)
+                raise ValueError(f"sweep value {shown}: {err.errors()[0]['msg']}") from None
         return self
+
+    @property
+    def sweep_axes(self) -> list[Sweep]:
+        """The sweep's axes (none, one, or two for a grid)."""
+        if self.sweep is None:
+            return []
+        return [self.sweep] if isinstance(self.sweep, Sweep) else list(self.sweep)
+
+    @property
+    def design(self) -> bool:
+        """Whether the sweep varies more than the failures (issue 18): any parameter, or a
+        grid. Such a sweep gives every point its own config (:meth:`design_points`); the
+        one-axis ``failures.*`` sweep keeps one packing and its outputs as they were."""
+        axes = self.sweep_axes
+        return bool(axes) and (isinstance(self.sweep, list)
+                               or not axes[0].param.startswith("failures."))
+
+    def _design_config(self, values: dict[str, Any]) -> "Config":
+        data = self.model_dump(exclude={"sweep", "expect"})
+        for path, value in values.items():
+            *parents, leaf = path.split(".")
+            node = data
+            for part in parents:
+                node = node[part]
+            node[leaf] = value
+        try:
+            return Config.model_validate(data)
+        except ValidationError as err:
+            problem = _as_config_error(err)
+            shown = ", ".join(f"{p} = {v}" for p, v in values.items())
+            raise ValueError(f"sweep point {shown}: {problem}") from None
+
+    def design_points(self) -> list[tuple[dict[str, Any], "Config"]]:
+        """Every point of a design sweep, headline first, then the grid (the first axis
+        outermost): each point's swept values, as its config reads them, and that config
+        (without sweep or expectations)."""
+        paths = [a.param for a in self.sweep_axes]
+        headline = self.model_copy(update={"sweep": None, "expect": []})
+        configs = [headline] + [self._design_config(dict(zip(paths, values)))
+                                for values in itertools.product(*(a.values for a in self.sweep_axes))]
+        return [({p: _get_path(c, p) for p in paths}, c) for c in configs]
 
     @model_validator(mode="after")
     def _expectations_fit(self) -> "Config":
@@ -239,9 +306,10 @@ class Config(_Model):
         return self.transitions.enabled and self.packing.levels >= 2
 
     def failure_points(self) -> list[BaseModel]:
-        """The headline failure setting followed by one setting per sweep value."""
+        """The headline failure setting followed by one setting per sweep value (a design
+        sweep's points have configs of their own: :meth:`design_points`)."""
         points = [self.failures]
-        if self.sweep is not None:
+        if self.sweep is not None and not self.design:
             name = self.sweep.param.split(".", 1)[1]
             for value in self.sweep.values:
                 point = {**self.failures.model_dump(), name: value}
@@ -258,6 +326,33 @@ class Config(_Model):
         except ValidationError as err:
             raise _as_config_error(err, prefix="--") from None
         return self.model_copy(update={"run": run})
+
+
+def _get_path(config: BaseModel, path: str) -> Any:
+    node = config
+    for part in path.split("."):
+        node = getattr(node, part)
+    return node
+
+
+def _check_sweep_path(config: Config, path: str) -> None:
+    """ValueError unless ``path`` names a single value the config has (``vehicle.speed``)."""
+    parts = path.split(".")
+    if parts[0] in UNSWEEPABLE:
+        raise ValueError(f"sweep.param {path!r}: {parts[0]} cannot be swept "
+                         f"(sweepable: any single value outside {', '.join(UNSWEEPABLE)})")
+    if parts[0] == "failures" and len(parts) == 2 and parts[1] not in SWEEPABLE[config.failures.model]:
+        allowed = ", ".join(f"failures.{p}" for p in SWEEPABLE[config.failures.model])
+        raise ValueError(f"sweep.param {path!r} is not a parameter of the "
+                         f"{config.failures.model} model (use one of {allowed})")
+    node: Any = config.model_dump()
+    for k, part in enumerate(parts):
+        if not isinstance(node, dict) or part not in node:
+            where = ".".join(parts[:k]) or "the config"
+            raise ValueError(f"sweep.param {path!r}: {where} has no {part!r}")
+        node = node[part]
+    if isinstance(node, (dict, list)):
+        raise ValueError(f"sweep.param {path!r} is not a single value of the config")
 
 
 def _field_path(loc: tuple, prefix: str = "") -> str:

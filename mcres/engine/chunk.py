@@ -20,7 +20,8 @@ from .strategy import Strategy
 from .tables import Tables
 
 
-@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "speed", "mesh", "strategy"))
+# ``speed`` is traced (a sweep over vehicle.speed reuses the program); the rest are static.
+@partial(jax.jit, static_argnames=("fail", "phase_grid", "random_phase", "mesh", "strategy"))
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
               index: jax.Array, trials: jax.Array, movers=None, arrivals=None, *, fail: Callable,
               phase_grid: int = 0, random_phase: bool = False, speed: float = 0.0, mesh=None,
@@ -43,9 +44,8 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     (``"times"``; where one is ``missing``, tabulate and call
     :func:`mcres.transits.times.codes_times` on the whole tables).
     """
-    options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, speed=speed,
-                   strategy=strategy)
-    args = (tables, ftables, params, key, index, trials, movers, arrivals)
+    options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, strategy=strategy)
+    args = (tables, ftables, params, key, index, trials, movers, arrivals, speed)
     if mesh is None:
         return _chunk(*args, axis=None, **options)
     P = PartitionSpec
@@ -56,13 +56,13 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
         if arrivals is not None:
             timing["times"] = split
     local = jax.shard_map(partial(_chunk, axis="trials", **options), mesh=mesh,
-                          in_specs=(P(),) * 4 + (split,) + (P(),) * 3,
+                          in_specs=(P(),) * 4 + (split,) + (P(),) * 4,
                           out_specs=(split, P(), P(), timing), check_vma=False)
     return local(*args)
 
 
-def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, *, fail, phase_grid,
-           random_phase, speed, strategy, axis):
+def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, speed, *, fail,
+           phase_grid, random_phase, strategy, axis):
     """:func:`run_chunk` on one device's trials; totals are summed over mesh ``axis``.
 
     The trials go through in batches laid out by ``strategy`` (a loop over batches, each batch

@@ -38,6 +38,14 @@ class SavedRun:
     def sweep(self) -> list[dict]:
         return self.summary["points"][1:]
 
+    def headline_only(self) -> "SavedRun":
+        """This run as if it had no sweep: the headline point alone. A design sweep's points
+        have packings of their own (issue 18), so the report draws its maps and curves from
+        the headline and gives the points a table of their own."""
+        config = self.config.model_copy(update={"sweep": None, "expect": []})
+        return SavedRun(config, self.model, {**self.summary, "points": self.summary["points"][:1]},
+                        self.points[:1])
+
 
 def load_saved_run(run_dir: Path) -> SavedRun:
     run_dir = Path(run_dir)

@@ -28,9 +28,11 @@ class Model:
     sets) is compiled on first use and kept, so repeated scenarios cost no new trace.
     """
 
-    def __init__(self, config: Config):
+    def __init__(self, config: Config, packing: Packing | None = None):
+        """``packing``: the config's packing when the caller already has it (a design sweep
+        packs each distinct geometry once, :mod:`mcres.sim.design`)."""
         self.config = config
-        self.packing: Packing = build_packing(config)
+        self.packing: Packing = packing if packing is not None else build_packing(config)
         self.tables: Tables = build_tables(self.packing)
 
     def with_run(self, **overrides) -> "Model":

@@ -15,6 +15,7 @@ from .. import __version__
 from ..config import Config, ConfigError
 from .accumulator import Accumulator, Point
 from .checkpoint import Checkpoint
+from .design import plan_design
 from .distributed import run_distributed
 from .model import Model
 from .simulator import Simulator, point_params
@@ -23,17 +24,23 @@ from .summary import point_summary, summary_frame
 
 @dataclass
 class RunResult:
+    """``point_models`` and ``design`` only for a design sweep (issue 18): each point's model,
+    and its ``design`` entry (swept values, fleet size, cells per level, leaf side)."""
+
     config: Config
     model: Model
     points: list[Point]
     provenance: dict
+    point_models: list[Model] | None = None
+    design: list[dict] | None = None
 
     def summary(self) -> dict:
-        total = self.model.tables.total_weight
-        return {
-            "points": [point_summary(p.params, p.acc, total) for p in self.points],
-            "provenance": self.provenance,
-        }
+        models = self.point_models or [self.model] * len(self.points)
+        points = [point_summary(p.params, p.acc, m.tables.total_weight)
+                  for p, m in zip(self.points, models)]
+        for point, design in zip(points, self.design or []):
+            point["design"] = design
+        return {"points": points, "provenance": self.provenance}
 
     def frame(self) -> pd.DataFrame:
         """A row per point, nested estimates flattened to dotted column names."""
@@ -62,6 +69,13 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     """
     t0 = time.perf_counter()
     run = dict(trials=trials, seed=seed, chunk_size=chunk_size)
+    if (config.config if isinstance(config, Model) else config).design:
+        if resume or jax.process_count() > 1:
+            raise ConfigError("--resume" if resume else "--num-processes",
+                              "a sweep over the design (any parameter but failures.*, or a "
+                              "grid) runs in one process without checkpoints")
+        base = config.config if isinstance(config, Model) else config
+        return _simulate_design(base.with_run(**run), progress, devices, cache, t0)
     model = config.with_run(**run) if isinstance(config, Model) else Model(config.with_run(**run))
     config = model.config
     packing_s = time.perf_counter() - t0
@@ -110,6 +124,44 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
     return RunResult(config, model, points, provenance)
+
+
+def _simulate_design(config: Config, progress: bool, devices: list | None,
+                     cache: Path | None, t0: float) -> RunResult:
+    """:func:`simulate` of a design sweep (:mod:`mcres.sim.design`): each distinct geometry
+    packed once, each distinct model simulated by one simulator, the points in order."""
+    plan = plan_design(config)
+    packing_s = time.perf_counter() - t0
+    simulators = [Simulator(model, devices=devices, cache=cache, points=settings)
+                  for model, settings in plan.groups]
+    points = [Point(point_params(d.config.failures),
+                    Accumulator(d.model.tables.levels, d.model.tables.n)) for d in plan.points]
+    total = config.run.trials * len(points)
+    bar = _progress_bar(total) if progress else None
+    start = time.perf_counter()
+    try:
+        for d, point in zip(plan.points, points):
+            simulators[d.group].run_point(d.index, config.run.trials, config.run.seed,
+                                          bar.update if bar is not None else None, acc=point.acc)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - start
+    if cache is not None:
+        for simulator in simulators:
+            simulator.save_tables(cache)
+    provenance = _provenance(config, plan.points[0].model, simulators[0], wall, total, 0,
+                             packing_s)
+    compile_s = sum(s.compile_s or 0.0 for s in simulators)
+    tables_s = sum(s.classes.build_seconds for s in simulators if s.classes is not None)
+    provenance["compile_s"] = round(compile_s, 3)
+    provenance["timings_s"].update(compile=round(compile_s, 3), arrival_tables=round(tables_s, 3),
+                                   simulation=round(max(wall - compile_s - tables_s, 0.0), 3))
+    provenance["design"] = {"points": len(points), "packings": plan.packings,
+                            "models": len(plan.groups)}
+    return RunResult(config, plan.points[0].model, points, provenance,
+                     point_models=[d.model for d in plan.points],
+                     design=[d.fields() for d in plan.points])
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,

@@ -31,10 +31,13 @@ class Simulator:
     """Runs the Monte-Carlo trials of one config, every sweep point, chunk by chunk."""
 
     def __init__(self, model: Model, chunk_size: int | None = None, devices: list | None = None,
-                 strategy: Strategy | None = None, cache: Path | None = None):
+                 strategy: Strategy | None = None, cache: Path | None = None,
+                 points: list | None = None):
         """``devices``: local devices to shard each chunk over; ``strategy``: how trials are
         laid out (default :meth:`Strategy.choose` for the tables); ``cache``: a folder whose
-        arrival tables an earlier run left (:meth:`save_tables` adds to them)."""
+        arrival tables an earlier run left (:meth:`save_tables` adds to them); ``points``: the
+        failure settings to run (default the config's :meth:`~Config.failure_points`; a
+        design sweep gives those of the points that share this model)."""
         self.model = model
         config = model.config
         # A big area must not take a chunk that outgrows the memory it may use.
@@ -54,7 +57,7 @@ class Simulator:
             self.sharding = NamedSharding(self.mesh, PartitionSpec("trials"))
             self.chunk_size = -(-self.chunk_size // len(devices)) * len(devices)
         n = model.packing.n_leaves
-        self.points = config.failure_points()
+        self.points = list(points) if points is not None else config.failure_points()
         for p, where in zip(self.points, ["failures.k"] + ["sweep.values"] * len(self.points)):
             if isinstance(p, KOfN) and p.k > n:
                 raise ConfigError(where, f"k = {p.k} is above the fleet size {n}")

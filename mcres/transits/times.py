@@ -77,7 +77,7 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
     return Times(jnp.round(latest * 1000).astype(jnp.int32), distance, missing)
 
 
-@partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed"))
+@partial(jax.jit, static_argnames=("phase_grid", "random_phase"))
 def chunk_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, counts: tuple,
                 row_base, *, phase_grid: int, random_phase: bool, speed: float) -> Times:
     """:func:`trial_times` over a chunk; ``counts[k]``: each trial's number of distinct codes
@@ -90,7 +90,7 @@ def chunk_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
     return jax.vmap(one)(distinct, multiplicity, row_base)
 
 
-@partial(jax.jit, static_argnames=("phase_grid", "random_phase", "speed"))
+@partial(jax.jit, static_argnames=("phase_grid", "random_phase"))
 def codes_times(pool, index, lookup, codes: tuple, row_base, *, phase_grid: int,
                 random_phase: bool, speed: float) -> Times:
     """:func:`chunk_times` from a chunk's mover class codes (per level, trials x cells)."""

@@ -27,6 +27,7 @@ from ...util.files import atomic_write
 from ..figures import level_colour, setting_label
 from ..folder import SavedRun, load_saved_run
 from .captions import figure_specs
+from .design import design_table
 from .example import Transits, example_scenario, transits
 from .pdf import PDF_METADATA, RC, _figure_page, _png_data_uri, _TextPages
 from .tables import (
@@ -82,7 +83,9 @@ def write_report(run_dir: Path) -> list[Path]:
     """Write ``report.html`` and ``report.pdf`` into ``run_dir`` from its saved files; returns
     their paths. Same files in, same bytes out."""
     run_dir = Path(run_dir)
-    run = load_saved_run(run_dir)
+    full = run = load_saved_run(run_dir)
+    if run.config.design:
+        run = run.headline_only()  # the design points get their own table (issue 18)
     example = example_scenario(run.model)
     transit = transits(run, example)
     front = [parameter_table(run), level_table(run), packing_table(run)]
@@ -90,7 +93,8 @@ def write_report(run_dir: Path) -> list[Path]:
     back = [scenario_table(example)]
     if transit is not None:
         back += [transitions_table(run, transit), flights_table(transit)]
-    back += [sweep_table(run), provenance_table(run)]
+    back += [sweep_table(run)] + ([design_table(full)] if full.config.design else [])
+    back += [provenance_table(run)]
     specs = figure_specs(run, example, transit)
     summary = verdict(run, transit)
     title = f"mcres resilience report: {run.config.name}"

@@ -1,0 +1,42 @@
+"""The report's table of a design sweep (issue 18): every point's swept values, its fleet and
+its estimates. The maps and curves above it are the headline's, since every point of such a
+sweep may have a packing of its own."""
+
+from __future__ import annotations
+
+from ..folder import SavedRun
+from .tables import Table
+
+
+def _value(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def design_table(run: SavedRun) -> Table:
+    """One row per point of the sweep (the headline first), from ``summary.json``."""
+    points = run.summary["points"]
+    params = list(points[0]["design"]["values"])
+    levels = max(len(p["design"]["cells"]) for p in points)
+    timed = all("recovery_time" in p for p in points)
+    rows = []
+    for k, p in enumerate(points):
+        d, (lo, hi) = p["design"], p["success"]["ci"]
+        rows.append([
+            "headline" if k == 0 else str(k),
+            *(_value(d["values"][name]) for name in params),
+            str(d["uavs"]), f"{d['leaf_side']:g}",
+            " / ".join(str(d["cells"].get(str(lv), 0)) for lv in range(1, levels + 1)),
+            f"{p['success']['rate']:.4f}", f"[{lo:.4f}, {hi:.4f}]",
+            f"{p['qoc']['mean']:.4f}",
+            *([f"{p['recovery_time']['p95']:.2f}"] if timed else []),
+        ])
+    return Table(
+        "table-design", f"Design sweep over {' x '.join(params)} "
+                        f"({points[0]['trials']:,} trials per point)",
+        ["point", *params, "UAVs", "leaf side (m)", "cells per level 1/…/" + str(levels),
+         "success rate", "95 % interval", "QoC (mean)",
+         *(["recovery time 95 % (s)"] if timed else [])],
+        rows,
+        note="Each point re-packs the area when its geometry changes; the maps and curves "
+             "above are the headline setting's.",
+    )
