@@ -40,6 +40,7 @@ from ..config import Config, ConfigError
 from ..config.metrics import expectation_problems, parse_metric, point_index
 from ..geometry.levels import quality_unit
 from ..sim.accumulator import HIST_BINS, TIME_BIN_MS, Accumulator
+from ..sim.design import plan_design
 from ..sim.model import Model
 from ..sim.simulator import Simulator
 from ..sim.stats import mean_bounds, proportion_bounds, quantile_bounds
@@ -152,7 +153,7 @@ class Verdict:
     op: str
     value: float
     confidence: float  # the expectation's
-    at: float | None
+    at: float | dict | None  # a mapping of the swept parameters for a design sweep's point
     point: dict  # the failure setting it was judged at
     trials: int
     look_confidence: float  # the confidence of each bound at that look (Bonferroni-adjusted)
@@ -224,35 +225,62 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
     looks = schedule(first, max_trials) if until_decided else [first]
 
     start = time.perf_counter()
-    simulator = Simulator(Model(config), chunk_size=min(config.run.chunk_size, first))
+    chunk = min(config.run.chunk_size, first)
+    where = _point_simulators(config, chunk)
     index = [point_index(config, e.at) for e in config.expect]
     metrics = [parse_metric(e.metric, config.packing.levels) for e in config.expect]
-    points = [simulator.points[i] for i in index]
-    # One accumulator per failure setting: the headline repeated as a sweep value runs once.
-    tables = simulator.model.tables
-    runs = {}
-    for i, point in zip(index, points):
-        runs.setdefault(point, (i, Accumulator(tables.levels, tables.n)))
+    # One accumulator per failure setting of a model: the headline repeated as a sweep value
+    # runs once.
+    runs, keys = {}, []
+    for i in index:
+        simulator, local = where(i)
+        tables = simulator.model.tables
+        keys.append((id(simulator), simulator.points[local]))
+        runs.setdefault(keys[-1], (simulator, local, Accumulator(tables.levels, tables.n)))
 
     for n in looks:
-        for i, acc in runs.values():
-            simulator.run_point(i, n, seed, acc=acc)  # continues acc from acc.trials
+        for simulator, local, acc in runs.values():
+            simulator.run_point(local, n, seed, acc=acc)  # continues acc from acc.trials
         verdicts = []
-        for e, (metric, level), point in zip(config.expect, metrics, points):
+        for e, (metric, level), key in zip(config.expect, metrics, keys):
+            simulator, local, acc = runs[key]
             c = look_confidence(e.confidence, len(looks))
-            b = BOUNDS[metric](runs[point][1], simulator.model.tables, level, c)
+            b = BOUNDS[metric](acc, simulator.model.tables, level, c)
             verdicts.append(Verdict(e.metric, e.op, e.value, e.confidence, e.at,
-                                    point.model_dump(), n, c, b.estimate, b.low, b.high,
-                                    verdict(e.op, e.value, b.low, b.high)))
+                                    simulator.points[local].model_dump(), n, c, b.estimate,
+                                    b.low, b.high, verdict(e.op, e.value, b.low, b.high)))
         if all(v.verdict != INCONCLUSIVE for v in verdicts):
             break
     return CheckResult(config, verdicts, seed, n, looks, until_decided,
                        time.perf_counter() - start)
 
 
+def _point_simulators(config: Config, chunk: int) -> Callable[[int], tuple[Simulator, int]]:
+    """Point index -> (the simulator that runs it, its index among that simulator's points).
+    A design sweep's points (issue 18) run on the simulators of their own models, built only
+    for the points the claims name."""
+    if not config.design:
+        simulator = Simulator(Model(config), chunk_size=chunk)
+        return lambda i: (simulator, i)
+    plan, simulators = plan_design(config), {}
+
+    def where(i: int) -> tuple[Simulator, int]:
+        point = plan.points[i]
+        if point.group not in simulators:
+            model, settings = plan.groups[point.group]
+            simulators[point.group] = Simulator(model, chunk_size=chunk, points=settings)
+        return simulators[point.group], point.index
+    return where
+
+
 def _where(config: Config, v: Verdict) -> str:
     if v.at is None:
         return "headline"
+    if isinstance(v.at, dict):
+        return ",".join(f"{k}={x:g}" if isinstance(x, float) else f"{k}={x}"
+                        for k, x in v.at.items())
+    if config.design:
+        return f"{config.sweep_axes[0].param}={v.at:g}"
     return f"{config.sweep.param.split('.', 1)[1]}={v.at:g}"
 
 
