@@ -199,9 +199,15 @@ def _print_table(result) -> None:
 def cmd_plan(args) -> int:
     from .geometry.packing import build_packing
 
-    packing = build_packing(load_config(args.config))
+    config = load_config(args.config)
+    packing = build_packing(config)
     if args.json:
-        print(json.dumps(packing.document()))
+        doc = packing.document()
+        coverage = packing.effective_coverage(config.vehicle)  # E_k per UAV (issue 18)
+        for leaf, e in zip(doc["leaves"], coverage.pop("per_uav")):
+            leaf["effective_coverage"] = e
+        doc["effective_coverage"] = coverage
+        print(json.dumps(doc))
     else:
         counts = ", ".join(f"level {l}: {c}" for l, c in packing.counts().items())
         print(f"{packing.n_leaves} UAVs; leaf side {packing.leaf_side:g} m; "

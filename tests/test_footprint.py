@@ -72,3 +72,27 @@ def test_a_blind_hole_is_the_loiter_radius_less_the_footprint():
     # fov 30° at h_1 = 80 m: r_c = 46.19 m, blind hole 80 - 46.19 = 33.81 m at level 1.
     with pytest.raises(ConfigError, match=r"blind hole of radius 33\.8 m"):
         build_packing(_uh(fov_deg=30))
+
+
+def test_effective_coverage_is_the_area_inside_each_uavs_swept_disk():
+    # A 1600 m square, r_1 = h_1 = 100 m at 45°: each footprint sweeps the disk of radius
+    # r_1 + r_c = 200 m around its leaf centre; a leaf 2 leaves from the edge has it whole.
+    from mcres.config import parse_config
+
+    config = parse_config("""
+area: {x: [0, 1600, 1600, 0], y: [0, 0, 1600, 1600]}
+vehicle: {min_loiter_radius: 100, base_altitude: 100}
+packing: {levels: 2}
+failures: {model: k_of_n, k: 0}
+""")
+    packing = build_packing(config)
+    coverage = packing.effective_coverage(config.vehicle)
+    e = dict(zip(map(tuple, packing.cells[0]), coverage["per_uav"]))
+    assert e[(7, 7)] == pytest.approx(math.pi * 200**2, rel=1e-3)
+    # the corner leaf's disk (centre 50 m from both edges) is cut by them: a quarter disk, the
+    # 50 m square between centre and corner, and two strips of the disk 50 m wide
+    corner = math.pi * 200**2 / 4 + 50 * 50 + 2 * (
+        200**2 * math.asin(50 / 200) / 2 + 50 * math.sqrt(200**2 - 50**2) / 2)
+    assert e[(0, 0)] == pytest.approx(corner, rel=1e-3)
+    assert coverage["union"] == pytest.approx(1600**2, rel=1e-9)
+    assert coverage["overlap"] == pytest.approx(sum(coverage["per_uav"]) - coverage["union"])

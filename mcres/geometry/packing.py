@@ -178,6 +178,13 @@ class Packing:
             "footprints": [dict(row) for row in self.footprints],
         }
 
+    def effective_coverage(self, vehicle) -> dict:
+        """Each UAV's effective coverage ``E_k`` and the total overlap, m^2
+        (:func:`mcres.geometry.coverage.effective_coverage`)."""
+        from .coverage import effective_coverage
+
+        return effective_coverage(self, vehicle)
+
     def leaf_boxes(self) -> np.ndarray:
         """Shapely boxes of the deployed leaves."""
         lo = self.origin + self.cells[0] * self.leaf_side
