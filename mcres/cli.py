@@ -276,6 +276,24 @@ def cmd_check(args) -> int:
     return result.exit_code
 
 
+def cmd_size(args) -> int:
+    from .config.sizing import parse_assignments, parse_over, parse_target
+
+    config = load_config(args.config)
+    target, at = parse_target(args.target), parse_assignments(args.at)
+    param, values = parse_over(args.over)
+    if not 0 < args.confidence < 1:
+        raise ConfigError("--confidence", f"must be in (0, 1), got {args.confidence:g}")
+    _prepare_jax(args)
+    from .outputs.sizing import format_size, size
+
+    result = size(config, target, param, values, at=at, confidence=args.confidence,
+                  trials=args.trials, seed=args.seed, until_decided=args.until_decided,
+                  max_trials=args.max_trials)
+    print(json.dumps(result.document()) if args.json else format_size(result))
+    return result.exit_code
+
+
 def _cache_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-cache", action="store_true",
                    help="neither read nor write the cache of compiled programs and arrival "
@@ -342,6 +360,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
     _cache_flag(p)
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("size", help="the values of a parameter that meet a target, and the "
+                                    "smallest fleet among them (exit 0 found, 1 none, 3 "
+                                    "inconclusive)")
+    p.add_argument("config")
+    p.add_argument("--target", required=True, metavar="METRIC>=VALUE",
+                   help="a claim of mcres check, e.g. success_rate>=0.999")
+    p.add_argument("--over", required=True, metavar="PARAM=START:STOP:STEP",
+                   help="the values to try, e.g. vehicle.min_loiter_radius=60:120:5 (or a list)")
+    p.add_argument("--at", action="append", metavar="PARAM=VALUE",
+                   help="fix a parameter, e.g. failures.k=19 (repeatable)")
+    p.add_argument("--confidence", type=float, default=0.95)
+    p.add_argument("--trials", type=_positive, help="trials per value (overrides run.trials)")
+    p.add_argument("--seed", type=_seed, help="overrides run.seed")
+    p.add_argument("--until-decided", action="store_true",
+                   help="look after doubling batches until every value is decided")
+    p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
+    p.add_argument("--json", action="store_true")
+    _cache_flag(p)
+    p.set_defaults(func=cmd_size)
 
     p = sub.add_parser("bench", help="engine and reference throughput")
     p.add_argument("config")

@@ -2,6 +2,7 @@
 geometry changes, and the engine compiles once per table shape, never per point otherwise."""
 
 import logging
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -165,3 +166,39 @@ sweep: {param: vehicle.fov_deg, values: [45, 10]}
     with pytest.raises(ConfigError) as err:
         plan_design(config)
     assert err.value.field == "vehicle.fov_deg"
+
+
+def test_size_finds_the_values_that_meet_the_target_and_the_smallest_fleet():
+    from mcres.outputs.sizing import format_size, size
+
+    config = _config("transitions: {enabled: false}\n")
+    # 40 m: turn radius 45.2 m > r_min, not feasible. With 3 losses, the mean level-1 count is
+    # about 25 - 3 - 3 = 19 at 80 m, 16 - 6 = 10 at 100 m and 4 - 3 - 1 = 0 at 200 m.
+    result = size(config, ("level_mean.1", ">=", 12.0), "vehicle.min_loiter_radius",
+                  [40.0, 80.0, 100.0, 200.0], at={"failures.k": 3})
+    rows = {r.value: r for r in result.rows}
+    assert rows[40.0].verdict is None and "turn radius" in rows[40.0].problem
+    assert [(rows[v].uavs, rows[v].verdict) for v in (80.0, 100.0, 200.0)] == [
+        (25, "PASS"), (16, "FAIL"), (4, "FAIL")]
+    assert result.best.uavs == 25 and result.exit_code == 0
+    assert "smallest fleet that meets it: 25 UAVs at vehicle.min_loiter_radius = 80" in \
+        format_size(result)
+
+
+def test_size_arguments_parse_ranges_and_reject_nonsense():
+    from mcres.cli import main
+    from mcres.config.sizing import parse_assignments, parse_over, parse_target
+
+    assert parse_over("vehicle.min_loiter_radius=60:120:5") == (
+        "vehicle.min_loiter_radius", [60.0 + 5 * k for k in range(13)])
+    assert parse_over("packing.levels=2,3") == ("packing.levels", [2.0, 3.0])
+    assert parse_target("success_rate>=0.999") == ("success_rate", ">=", 0.999)
+    assert parse_assignments(["failures.k=19"]) == {"failures.k": 19.0}
+    for bad in ("success_rate=0.9", "luck>=1"):
+        with pytest.raises(ConfigError, match="--target"):
+            parse_target(bad)
+    with pytest.raises(ConfigError, match="--over"):
+        parse_over("vehicle.speed=20:10:1")
+    uh = str(Path(__file__).resolve().parent.parent / "configs" / "uh.yaml")
+    assert main(["size", uh, "--target", "success_rate>=0.9",
+                 "--over", "vehicle.colour=1,2"]) == 2

@@ -274,6 +274,16 @@ class Config(_Model):
             shown = ", ".join(f"{p} = {v}" for p, v in values.items())
             raise ValueError(f"sweep point {shown}: {problem}") from None
 
+    def with_values(self, values: dict[str, Any], field: str = "sweep") -> "Config":
+        """A copy with the values at these dotted paths (``{"failures.k": 19}``), without sweep
+        or expectations; ConfigError on ``field`` if a path or value does not fit."""
+        try:
+            for path in values:
+                _check_sweep_path(self, path)
+            return self._design_config(values)
+        except ValueError as err:
+            raise ConfigError(field, str(err)) from None
+
     def design_points(self) -> list[tuple[dict[str, Any], "Config"]]:
         """Every point of a design sweep, headline first, then the grid (the first axis
         outermost): each point's swept values, as its config reads them, and that config

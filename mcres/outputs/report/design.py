@@ -4,7 +4,9 @@ sweep may have a packing of its own."""
 
 from __future__ import annotations
 
+from ..figures.design import success_vs_fleet
 from ..folder import SavedRun
+from .captions import FigureSpec
 from .tables import Table
 
 
@@ -40,3 +42,14 @@ def design_table(run: SavedRun) -> Table:
         note="Each point re-packs the area when its geometry changes; the maps and curves "
              "above are the headline setting's.",
     )
+
+
+def design_figure(run: SavedRun) -> FigureSpec:
+    """Success against fleet size over the design sweep's points (the headline left out)."""
+    points = run.summary["points"][1:]
+    return FigureSpec(
+        "fig-design", "Success against fleet size",
+        f"Every point of the design sweep ({points[0]['trials']:,} trials each): the share of "
+        "trials that end in full coverage, with its 95 % interval, against the number of UAVs "
+        "the point's packing deploys; one line per value of the other swept parameters.",
+        lambda fig: success_vs_fleet(points, fig=fig))

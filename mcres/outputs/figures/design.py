@@ -1,0 +1,47 @@
+"""The figure of a design sweep (issue 18): success against fleet size."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+from matplotlib.figure import FigureBase
+
+from .style import _figure
+
+
+def _shown(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def success_vs_fleet(points: list[dict], fig: FigureBase | None = None) -> FigureBase:
+    """Success rate with its 95 % interval against the number of UAVs, one line per value of
+    the swept parameters other than the one that sets the fleet size (``points``: the design
+    sweep's points of ``summary.json``, headline left out)."""
+    fig = _figure(7.0, 4.2, fig)
+    ax = fig.subplots()
+    params = list(points[0]["design"]["values"])
+    # The parameters that change the fleet size go along x; the others name the lines.
+    sizes = {name: {p["design"]["values"][name]: p["design"]["uavs"] for p in points}
+             for name in params}
+    fleet = [n for n in params if len(set(sizes[n].values())) > 1]
+    others = [n for n in params if n not in fleet]
+    lines = defaultdict(list)
+    for p in points:
+        key = ", ".join(f"{n} = {_shown(p['design']['values'][n])}" for n in others)
+        lines[key].append(p)
+    for key, members in lines.items():
+        members = sorted(members, key=lambda p: p["design"]["uavs"])
+        x = np.array([p["design"]["uavs"] for p in members])
+        rate = np.array([p["success"]["rate"] for p in members])
+        lo = np.array([p["success"]["ci"][0] for p in members])
+        hi = np.array([p["success"]["ci"][1] for p in members])
+        ax.errorbar(x, rate, yerr=[rate - lo, hi - rate], marker="o", capsize=3,
+                    label=key or None)
+    ax.set_xlabel("fleet size (UAVs)" + (f", set by {', '.join(fleet)}" if fleet else ""))
+    ax.set_ylabel("success rate")
+    ax.set_ylim(min(0.0, ax.get_ylim()[0]), 1.02)
+    ax.set_title("Success against fleet size")
+    if any(lines):
+        ax.legend(fontsize=8, loc="lower right")
+    return fig
