@@ -300,6 +300,29 @@ def _cache_flag(p: argparse.ArgumentParser) -> None:
                         "tables (default: $MCRES_CACHE_DIR, else ~/.cache/mcres)")
 
 
+def _size_parser(sub) -> None:
+    """``mcres size`` (issue 18): its flags, apart from build_parser to keep that readable."""
+    p = sub.add_parser("size", help="the values of a parameter that meet a target, and the "
+                                    "smallest fleet among them (exit 0 found, 1 none, 3 "
+                                    "inconclusive)")
+    p.add_argument("config")
+    p.add_argument("--target", required=True, metavar="METRIC>=VALUE",
+                   help="a claim of mcres check, e.g. success_rate>=0.999")
+    p.add_argument("--over", required=True, metavar="PARAM=START:STOP:STEP",
+                   help="the values to try, e.g. vehicle.min_loiter_radius=60:120:5 (or a list)")
+    p.add_argument("--at", action="append", metavar="PARAM=VALUE",
+                   help="fix a parameter, e.g. failures.k=19 (repeatable)")
+    p.add_argument("--confidence", type=float, default=0.95)
+    p.add_argument("--trials", type=_positive, help="trials per value (overrides run.trials)")
+    p.add_argument("--seed", type=_seed, help="overrides run.seed")
+    p.add_argument("--until-decided", action="store_true",
+                   help="look after doubling batches until every value is decided")
+    p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
+    p.add_argument("--json", action="store_true")
+    _cache_flag(p)
+    p.set_defaults(func=cmd_size)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mcres", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -361,25 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(p)
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("size", help="the values of a parameter that meet a target, and the "
-                                    "smallest fleet among them (exit 0 found, 1 none, 3 "
-                                    "inconclusive)")
-    p.add_argument("config")
-    p.add_argument("--target", required=True, metavar="METRIC>=VALUE",
-                   help="a claim of mcres check, e.g. success_rate>=0.999")
-    p.add_argument("--over", required=True, metavar="PARAM=START:STOP:STEP",
-                   help="the values to try, e.g. vehicle.min_loiter_radius=60:120:5 (or a list)")
-    p.add_argument("--at", action="append", metavar="PARAM=VALUE",
-                   help="fix a parameter, e.g. failures.k=19 (repeatable)")
-    p.add_argument("--confidence", type=float, default=0.95)
-    p.add_argument("--trials", type=_positive, help="trials per value (overrides run.trials)")
-    p.add_argument("--seed", type=_seed, help="overrides run.seed")
-    p.add_argument("--until-decided", action="store_true",
-                   help="look after doubling batches until every value is decided")
-    p.add_argument("--max-trials", type=_positive, help="the last look with --until-decided")
-    p.add_argument("--json", action="store_true")
-    _cache_flag(p)
-    p.set_defaults(func=cmd_size)
+    _size_parser(sub)
 
     p = sub.add_parser("bench", help="engine and reference throughput")
     p.add_argument("config")
