@@ -202,3 +202,22 @@ def test_size_arguments_parse_ranges_and_reject_nonsense():
     uh = str(Path(__file__).resolve().parent.parent / "configs" / "uh.yaml")
     assert main(["size", uh, "--target", "success_rate>=0.9",
                  "--over", "vehicle.colour=1,2"]) == 2
+
+
+def test_a_design_run_folder_has_a_row_per_point_and_a_report_with_its_table(radius_grid,
+                                                                               tmp_path):
+    import json
+
+    import pandas as pd
+
+    from mcres.outputs.runs import write_run
+
+    out = write_run(simulate(radius_grid), tmp_path / "grid")
+    csv = pd.read_csv(out / "summary.csv")
+    assert len(csv) == 10
+    assert list(csv["design.uavs"]) == [16] + [25] * 3 + [16] * 3 + [4] * 3
+    points = json.loads((out / "summary.json").read_text())["points"]
+    assert [p["design"]["values"]["failures.k"] for p in points[1:]] == [0, 1, 2] * 3
+    html = (out / "report.html").read_text()
+    for anchor in ('id="table-design"', 'id="fig-design"', 'id="fig-effective-coverage"'):
+        assert anchor in html

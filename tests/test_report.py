@@ -37,13 +37,14 @@ from mcres.sim.simulate import simulate
 from mcres.transits import flights as transitions
 
 BASE_FIGURE_IDS = ["fig-deployment", "fig-scenario", "fig-resilience", "fig-levels", "fig-qoc",
-                   "fig-criticality", "fig-convergence"]
+                   "fig-criticality", "fig-convergence", "fig-effective-coverage"]
 #: The SPEC 6 figures (issue 5), only where the run has transitions.
 TRANSIT_FIGURE_IDS = ["fig-deployment-paths", "fig-transitions", "fig-transition-detail",
                       "fig-recovery-time"]
 FIGURE_IDS = ["fig-deployment", "fig-deployment-paths", "fig-scenario", "fig-transitions",
               "fig-transition-detail", "fig-resilience", "fig-levels", "fig-qoc",
-              "fig-recovery-time", "fig-criticality", "fig-convergence"]
+              "fig-recovery-time", "fig-criticality", "fig-convergence",
+              "fig-effective-coverage"]
 TRANSIT_FIGURE_TITLES = ["Deployment from the base", "Transitions between levels",
                          "One transition, piece by piece", "Recovery time"]
 BASE_TABLE_IDS = ["table-parameters", "table-levels", "table-packing", "table-headline",

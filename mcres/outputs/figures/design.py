@@ -1,4 +1,5 @@
-"""The figure of a design sweep (issue 18): success against fleet size."""
+"""Issue 18's figures: success against fleet size (a design sweep), and each UAV's effective
+coverage ``E_k`` as a map."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from collections import defaultdict
 import numpy as np
 from matplotlib.figure import FigureBase
 
-from .style import _figure
+from .style import _cell_corners, _draw_area, _figure, _frame_map, _styled
 
 
 def _shown(value) -> str:
@@ -44,4 +45,24 @@ def success_vs_fleet(points: list[dict], fig: FigureBase | None = None) -> Figur
     ax.set_title("Success against fleet size")
     if any(lines):
         ax.legend(fontsize=8, loc="lower right")
+    return fig
+
+
+@_styled
+def effective_coverage_map(packing, coverage: dict, fig: FigureBase | None = None) -> FigureBase:
+    """Every leaf coloured by its UAV's effective coverage ``E_k`` (m^2; ``coverage`` from
+    :meth:`mcres.geometry.packing.Packing.effective_coverage`), over the area."""
+    from matplotlib.collections import PolyCollection
+
+    fig = _figure(7.5, 6.6, fig)
+    ax = fig.subplots()
+    _draw_area(ax, packing.area)
+    values = np.asarray(coverage["per_uav"]) / 1e4  # hectares read better than m^2
+    cells = PolyCollection(_cell_corners(packing, 1, packing.cells[0]), array=values,
+                           cmap="viridis", edgecolor="white", linewidth=0.3, zorder=3)
+    ax.add_collection(cells, autolim=False)
+    fig.colorbar(cells, ax=ax, label="effective coverage E_k (ha)", shrink=0.8)
+    _frame_map(ax, packing)
+    ax.set_title(f"Effective coverage: sum {coverage['total'] / 1e4:,.1f} ha over an area of "
+                 f"{coverage['area'] / 1e4:,.1f} ha (overlap {coverage['overlap'] / 1e4:,.1f} ha)")
     return fig

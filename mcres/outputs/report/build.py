@@ -27,7 +27,7 @@ from ...util.files import atomic_write
 from ..figures import level_colour, setting_label
 from ..folder import SavedRun, load_saved_run
 from .captions import figure_specs
-from .design import design_figure, design_table
+from .design import coverage_figure, design_figure, design_table
 from .example import Transits, example_scenario, transits
 from .pdf import PDF_METADATA, RC, _figure_page, _png_data_uri, _TextPages
 from .tables import (
@@ -96,6 +96,7 @@ def write_report(run_dir: Path) -> list[Path]:
     back += [sweep_table(run)] + ([design_table(full)] if full.config.design else [])
     back += [provenance_table(run)]
     specs = figure_specs(run, example, transit)
+    specs.append(coverage_figure(run))  # E_k per UAV (issue 18)
     if full.config.design:
         specs.append(design_figure(full))
     summary = verdict(run, transit)

@@ -4,7 +4,7 @@ sweep may have a packing of its own."""
 
 from __future__ import annotations
 
-from ..figures.design import success_vs_fleet
+from ..figures.design import effective_coverage_map, success_vs_fleet
 from ..folder import SavedRun
 from .captions import FigureSpec
 from .tables import Table
@@ -53,3 +53,18 @@ def design_figure(run: SavedRun) -> FigureSpec:
         "trials that end in full coverage, with its 95 % interval, against the number of UAVs "
         "the point's packing deploys; one line per value of the other swept parameters.",
         lambda fig: success_vs_fleet(points, fig=fig))
+
+
+def coverage_figure(run: SavedRun) -> FigureSpec:
+    """The headline packing's effective coverage per UAV, as a map."""
+    packing = run.model.packing
+    coverage = packing.effective_coverage(run.config.vehicle)
+    row = packing.footprints[0]
+    return FigureSpec(
+        "fig-effective-coverage", "Effective coverage per UAV",
+        f"Each leaf coloured by its UAV's effective coverage E_k: the part of the area inside "
+        f"the annulus its level-1 footprint (r_c = h_1 tan θ = {row['footprint_radius']:.1f} m) "
+        f"sweeps over one loiter, its outer radius {row['outer_radius']:.1f} m around "
+        f"the leaf centre (no blind hole: the cell is seen). The sum of E_k exceeds the area by "
+        f"the total overlap, {coverage['overlap'] / 1e4:,.1f} ha.",
+        lambda fig: effective_coverage_map(packing, coverage, fig=fig))
