@@ -203,10 +203,8 @@ def cmd_plan(args) -> int:
     packing = build_packing(config)
     if args.json:
         doc = packing.document()
-        coverage = packing.effective_coverage(config.vehicle)  # E_k per UAV (issue 18)
-        for leaf, e in zip(doc["leaves"], coverage.pop("per_uav")):
-            leaf["effective_coverage"] = e
-        doc["effective_coverage"] = coverage
+        # E_k per UAV, in id order, with the totals (issue 18); the leaf records stay as they are.
+        doc["effective_coverage"] = packing.effective_coverage(config.vehicle)
         print(json.dumps(doc))
     else:
         counts = ", ".join(f"level {l}: {c}" for l, c in packing.counts().items())

@@ -57,7 +57,11 @@ def test_the_smallest_angle_is_computed_from_radius_and_altitude():
 def test_plan_json_gives_every_level_its_footprint_blind_hole_and_seen():
     done = subprocess.run([sys.executable, "-m", "mcres.cli", "plan",
                            str(CONFIGS / "uh.yaml"), "--json"], capture_output=True, text=True)
-    rows = json.loads(done.stdout)["footprints"]
+    doc = json.loads(done.stdout)
+    rows = doc["footprints"]
+    coverage = doc["effective_coverage"]
+    assert len(coverage["per_uav"]) == len(doc["leaves"]) == 153
+    assert coverage["union"] == pytest.approx(coverage["area"], rel=1e-6)  # UH is all seen
     assert [row["level"] for row in rows] == [1, 2, 3, 4]
     for row in rows:
         s = 2.0 ** (row["level"] - 1)
