@@ -31,15 +31,19 @@ class LendCarry(NamedTuple):
     lent: jax.Array
     lender: jax.Array
     second: jax.Array
+    above: jax.Array | None = None  # from a planned state: flat quadtree-major count of the
+    #                                 UAVs above each cell (None: nobody flies higher)
 
 
 def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array,
-          record: bool):
+          record: bool, above: jax.Array | None = None):
     """Step B at ``level``: orphans in cell order borrow from the nearest neighbour with >= 2 UAVs.
 
     With ``record``, returns who was lent to each orphan, by whom, and who replaced the
     lender (flat row-major arrays); without, only the numbers of lends and lender-promotes,
-    which keeps the loop's state small.
+    which keeps the loop's state small. ``above`` (a planned state's rules, SPEC 8): per
+    level-``level`` cell, how many UAVs sit over its ancestors; they cover the lender's whole
+    block, which makes its UAVs free and can keep it covered after the loan.
     """
     # Orphans and counts stay in quadtree-major order: the loop finds the next orphan in cell
     # order through each cell's row-major index (a table). Reordering them to row-major first
@@ -54,7 +58,9 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     else:
         records = (jnp.int32(0), jnp.int32(0), jnp.int32(0))
     first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
-    carry = LendCarry(tuple(occupant[:level]), inside, orphan, first, *records)
+    if above is not None:
+        above = above.ravel()
+    carry = LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above)
     out = _lend_loop(level, record)(tables, carry)
     return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
 
@@ -108,7 +114,7 @@ def _lend_step(tables: Tables, level: int, record: bool):
     dtype = tables.leaf_id.dtype
 
     def body(carry):
-        grids, inside, orphan, s, lent, lender, second = carry
+        grids, inside, orphan, s, lent, lender, second = carry[:7]
         active = s < cells  # s: this orphan's row-major index
         s = jnp.minimum(s, cells - 1)
         sj, si = s // cols, s % cols
@@ -130,15 +136,19 @@ def _lend_step(tables: Tables, level: int, record: bool):
         present = [jax.lax.dynamic_slice(e, st, sz).reshape(sh)
                    for e, st, sz, sh in zip(tables.exists, starts, sizes, local)]
 
-        # x1: rule C with the orphan as destination. Inside the lender's block nothing covers
-        # from above (levels > `level` are empty).
+        # x1: rule C with the orphan as destination. On a fresh fleet nothing covers the
+        # lender's block from above (levels > `level` are empty); a planned state says who does.
         ranks = [r[k] for r in lend_rank]
-        x1 = _choose(blocks, _cover_minima(blocks, present, level), ranks, n_ranks, depths,
-                     tables.n)[0]
+        minima = _cover_minima(blocks, present, level)
+        if carry.above is not None:  # a planned state's UAVs above cover the whole block
+            minima = [m + carry.above[to_quad[lf]] for m in minima]
+        x1 = _choose(blocks, minima, ranks, n_ranks, depths, tables.n)[0]
         x1 = jnp.where(has, x1, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
         # x2: if the lender is no longer covered, rule C with the lender as destination.
         minima = _cover_minima(blocks, present, level)
+        if carry.above is not None:
+            minima = [m + carry.above[to_quad[lf]] for m in minima]
         need2 = has & (minima[-1][0] < 1)
         x2 = _choose(blocks, minima, self_rank, n_ranks, depths, tables.n)[0]
         x2 = jnp.where(need2, x2, -1)
@@ -162,7 +172,7 @@ def _lend_step(tables: Tables, level: int, record: bool):
         # The next orphan, found here rather than in the loop's test (one reduction a step).
         after = jnp.where(orphan & (index > s), index, cells).min()
         return LendCarry(tuple(grids), inside, orphan, jnp.where(active, after, cells), lent,
-                         lender, second)
+                         lender, second, carry.above)
 
     def cond(carry):
         return carry.next < cells

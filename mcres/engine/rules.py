@@ -86,12 +86,15 @@ def recover(tables: Tables, failed: jax.Array, trace: bool = True) -> tuple[Outc
     return _recover(tables, failed, trace)
 
 
-def _recover(tables: Tables, failed: jax.Array, trace: bool) -> tuple[Outcome, Trace | None]:
-    """:func:`recover` itself."""
-    occupant = _start(tables, failed)
+def _recover(tables: Tables, failed: jax.Array, trace: bool, occupant: list | None = None,
+             promote=None) -> tuple[Outcome, Trace | None]:
+    """:func:`recover` itself; from the grids ``occupant`` (failed UAVs removed) and with
+    step A ``promote`` instead when given (:func:`mcres.engine.state.recover_state`)."""
+    if occupant is None:
+        occupant = _start(tables, failed)
     records = []
     for level in range(2, tables.levels + 1):
-        occupant, record = _level(tables, occupant, level, trace)
+        occupant, record = _level(tables, occupant, level, trace, promote)
         records.append(record)
     if not trace:
         return _finish(tables, failed, occupant, jnp.stack([sum(r) for r in zip(*records)])
@@ -187,11 +190,18 @@ def _uncovered(tables: Tables, level: int, occupant: list) -> jax.Array:
     return (tables.exists[0] & ~covered).any()
 
 
-def _level(tables: Tables, occupant: list, level: int, trace: bool):
+def _level(tables: Tables, occupant: list, level: int, trace: bool, promote=None):
     """Steps A and B at ``level``: the new grids and what they did (records with ``trace``,
-    else the numbers of promotes, lends and lender-promotes)."""
-    occupant, chosen, orphan, inside = _promote(tables, occupant, level)
-    occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace)
+    else the numbers of promotes, lends and lender-promotes).
+
+    ``promote`` replaces step A (:func:`mcres.engine.state._promote_planned`, for a planned
+    state with UAVs above level 1); it also returns the counts of UAVs above each cell."""
+    if promote is None:
+        occupant, chosen, orphan, inside = _promote(tables, occupant, level)
+        above = None
+    else:
+        occupant, chosen, orphan, inside, above = promote(tables, occupant, level)
+    occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace, above)
     if trace:
         return occupant, (chosen, x1, lender_cell, x2)
     return occupant, ((chosen >= 0).sum(dtype=jnp.int32), x1, x2)

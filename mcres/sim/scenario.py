@@ -63,10 +63,15 @@ class Scenario:
     flights: Flights | None = None  # with transitions enabled (SPEC 6)
 
 
-def _describe(packing: Packing, tables: Tables, mask, outcome, trace) -> Scenario:
+def _describe(packing: Packing, tables: Tables, mask, outcome, trace, start=None) -> Scenario:
+    """The rules' result for the failed ``mask``, from the fresh fleet or from ``start``
+    (per active UAV ``(level, cell)``: a planned state, SPEC 8)."""
     L, n = packing.levels, packing.n_leaves
     leaf_ij = [tuple(int(v) for v in ij) for ij in packing.cells[0]]
-    where = {u: (1, leaf_ij[u]) for u in range(n) if not mask[u]}
+    if start is None:
+        where = {u: (1, leaf_ij[u]) for u in range(n) if not mask[u]}
+    else:
+        where = {u: start[u] for u in range(n) if not mask[u]}
     moves: list[Move] = []
 
     def move(uav: int, kind: str, level: int, cell: tuple[int, int]) -> None:

@@ -1,0 +1,88 @@
+"""The rules of SPEC 3 from a planned state (SPEC 8): UAVs may already sit above level 1.
+
+The state is the engine's own (:mod:`mcres.engine.tables`): one grid of UAV ids per level.
+Rules only ever move a UAV onto an uncovered cell, so a planned state that they made keeps
+at most one UAV per cell and level, and the grids hold it whole. A mover counts at its
+destination from the moment it is sent, so who is still in flight does not enter the rules.
+
+Two things differ from a fresh fleet, where nothing sits on a level before its step A: cover
+counts (and with them coverage and rule C's "free") take every level into account, and a
+lender's block may be covered by UAVs above it. The fresh fleet's path
+(:func:`mcres.engine.rules.recover_batch`) keeps its own step A, so its speed is untouched.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..geometry.packing import Packing
+from .quadtree import _choose, _cover_minima, _fold, _spread
+from .rules import Outcome, Trace, _recover
+from .tables import Tables, quad_order
+
+
+def _promote_planned(tables: Tables, occupant: list, level: int):
+    """Step A at ``level`` from a planned state; also returns, per level-``level`` cell, the
+    number of UAVs above it (for step B)."""
+    minima = _cover_minima(occupant, tables.exists, tables.levels)  # every level covers
+    covered = minima[level - 1] >= 1
+    below = occupant[: level - 1]
+    depths = [level - lv for lv in range(1, level)]
+    inside = _fold([(o >= 0).astype(o.dtype) for o in below], depths, jnp.sum, jnp.add)
+    need = ~covered & (inside > 0)
+    ranks = [
+        r.reshape(r.shape[:-1] + (1,) * (o.ndim - d))
+        for r, o, d in zip(tables.self_rank[level - 2], below, depths)
+    ]
+    chosen = _choose(below, minima[: level - 1], ranks, tables.n_ranks[level - 2], depths,
+                     tables.n)
+    chosen = jnp.where(need, chosen, -1)
+    moved = [jnp.where((o >= 0) & (o == _spread(chosen, d)), -1, o) for o, d in zip(below, depths)]
+    # An uncovered cell has nobody over it at this level: the promoted UAV takes the seat.
+    here = occupant[level - 1]
+    occupant = moved + [jnp.where(need, chosen, here)] + occupant[level:]
+    orphan = tables.exists[level - 1] & ~covered & (inside == 0)
+    # U(S) counts the UAV already over S at this level (a lender needs two).
+    inside = inside + (here >= 0).astype(inside.dtype)
+    return occupant, chosen, orphan, inside, _above(occupant, level)
+
+
+def _above(occupant: list, level: int) -> jax.Array:
+    """Per level-``level`` cell: the UAVs over its ancestors (levels ``level+1..L``)."""
+    L = len(occupant)
+    shape, dtype = occupant[level - 1].shape, occupant[0].dtype
+    if level == L:
+        return jnp.zeros(shape, dtype)
+    count = (occupant[L - 1] >= 0).astype(dtype)
+    for lv in range(L - 1, level, -1):
+        count = (occupant[lv - 1] >= 0).astype(dtype) + _spread(count, 1)
+    return _spread(count, 1)
+
+
+def remove_failed(tables: Tables, occupant: list, failed: jax.Array) -> list:
+    """The grids without the UAVs of the mask ``failed`` (n,)."""
+    hit = lambda o: (o >= 0) & failed[jnp.clip(o, 0, tables.n - 1)]  # noqa: E731
+    return [jnp.where(hit(o), -1, o) for o in occupant]
+
+
+def recover_state(tables: Tables, occupant: list, failed: jax.Array,
+                  trace: bool = True) -> tuple[Outcome, Trace | None]:
+    """SPEC 3 on the planned state ``occupant`` (quadtree-major grids of ids per level) minus
+    every UAV of the mask ``failed`` (n,): all failures known so far. The outcome's moves and
+    the trace are this call's only; ``outcome.occupant`` holds levels 2..L of the new state."""
+    grids = remove_failed(tables, list(occupant), failed)
+    return _recover(tables, failed, trace, grids, _promote_planned)
+
+
+def state_grids(packing: Packing, tables: Tables, level, cell) -> list[np.ndarray]:
+    """Host: the quadtree-major grids of a planned state given per UAV (level, (i, j));
+    level 0 (or None) marks a failed UAV."""
+    L = packing.levels
+    grids = [np.full(packing.grid_shape(lv), -1, np.int32) for lv in range(1, L + 1)]
+    for u, (lv, c) in enumerate(zip(level, cell)):
+        if lv:
+            grids[lv - 1][int(c[1]), int(c[0])] = u
+    return [quad_order(g, L, lv, packing.roots).astype(tables.dtype)
+            for lv, g in enumerate(grids, start=1)]
