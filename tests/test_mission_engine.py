@@ -95,3 +95,68 @@ def test_engine_matches_reference_from_any_planned_state(name, request):
         assert (got.level, got.cell) == (want.level, want.cell), t
         assert as_tuples(got.moves) == as_tuples(want.moves), t
         assert (got.success, got.uncovered) == (want.success, want.uncovered), t
+
+
+def test_engine_sortie_matches_reference_sortie(uh_model):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from mcres.engine.mission import sortie
+    from mcres.reference.mission import sortie as reference_sortie
+
+    packing, tables = uh_model.packing, uh_model.tables
+    n, duration = packing.n_leaves, 3600.0
+    grid = np.linspace(0.0, duration, 13, dtype=np.float32)
+    run = jax.jit(jax.vmap(sortie, in_axes=(None, 0, None, None)))
+    rng = np.random.default_rng(16)
+    # Whole seconds (exact in float32), a tenth of them within the sortie, some equal.
+    life = rng.integers(1, int(duration * 10), size=(24, n)).astype(np.float32)
+    life[:, :5] = rng.integers(1, 60, size=(24, 5))  # ties: simultaneous failures
+    life[:4, :] = np.minimum(life[:4, :], 3000)  # whole fleets lost: coverage runs out
+    times = np.where(life <= duration, life, np.inf).astype(np.float32)
+    got = jax.device_get(run(tables, jnp.asarray(times), jnp.float32(duration), jnp.asarray(grid)))
+    total, top = tables.total_weight, tables.total_weight * 2 ** (packing.levels - 1)
+    losses = 0
+    for t in range(len(life)):
+        want = reference_sortie(packing, life[t].tolist(), duration)
+        assert int(got.n_failures[t]) == want.n_failures
+        assert int(got.n_events[t]) == len(want.events)
+        assert bool(got.lost[t]) == want.lost and float(got.loss_time[t]) == want.loss_time
+        assert float(got.coverage_s[t]) / duration == pytest.approx(want.coverage_mean, abs=1e-4)
+        assert float(got.qoc_s[t]) / duration == pytest.approx(want.qoc_mean, abs=1e-4)
+        kinds = [m.kind for e in want.events for m in e.outcome.moves]
+        assert list(got.moves[t]) == [kinds.count(k) for k in ("promote", "lend", "lender-promote")]
+        for g, at in enumerate(grid):
+            before = [e for e in want.events if e.time <= at]
+            cov = before[-1].outcome.coverage if before else 1.0
+            assert got.coverage_at[t, g] / total == pytest.approx(cov, abs=1e-4)
+            qoc = before[-1].outcome.qoc if before else 1.0
+            assert got.quality_at[t, g] / top == pytest.approx(qoc, abs=1e-4)
+        losses += want.lost
+    assert 0 < losses < len(life)  # both kinds of sortie are checked
+
+
+def test_failures_per_sortie_match_their_expectation(uh_model):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from mcres.config import KOfN
+    from mcres.engine.failures import build_failure_tables, sampler
+    from mcres.engine.mission import run_sorties
+
+    n, duration, mtbf, trials = uh_model.packing.n_leaves, 3600.0, 20_000.0, 512
+    fail, params = sampler([KOfN(model="k_of_n", k=0)], n)
+    out = run_sorties(uh_model.tables, build_failure_tables(uh_model.packing), params[0],
+                      jax.random.key(3), jnp.arange(trials, dtype=jnp.int32),
+                      jnp.float32(duration), jnp.float32(mtbf), jnp.zeros(1, jnp.float32),
+                      fail=fail)
+    count = np.asarray(out.n_failures, dtype=float)
+    # Each UAV fails within the sortie with p = 1 - exp(-T / mtbf), independently: the count
+    # is Binomial(n, p). The tolerance is the normal interval of the mean at 1 - 1e-6.
+    p = 1 - np.exp(-duration / mtbf)
+    expected, sd = n * p, np.sqrt(n * p * (1 - p) / trials)
+    assert abs(count.mean() - expected) < 4.9 * sd
+    assert abs(count.var(ddof=1) / (n * p * (1 - p)) - 1) < 0.25  # binomial spread, not more
+    assert (np.asarray(out.n_events) == count).all()  # continuous times: no two coincide

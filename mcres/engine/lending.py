@@ -96,10 +96,11 @@ def _lend_loop(level: int, record: bool):
     return batchable
 
 
-def _with_above(minima: list, above: jax.Array | None, cell: jax.Array) -> list:
-    """Cover minima of a lender's block plus the UAVs over the lender's ancestors (flat
-    quadtree index ``cell``), which cover every leaf of it; as they are without ``above``."""
-    return minima if above is None else [m + above[cell] for m in minima]
+def _with_above(minima: list, above: jax.Array | None, to_quad: jax.Array, lender) -> list:
+    """Cover minima of a lender's block plus the UAVs over the ``lender``'s ancestors (its
+    row-major index), which cover every leaf of it. Without ``above`` (a fresh fleet) the
+    minima as they are, and no index is looked up: the fresh path's program is unchanged."""
+    return minima if above is None else [m + above[to_quad[lender]] for m in minima]
 
 
 def _lend_step(tables: Tables, level: int, record: bool):
@@ -145,12 +146,12 @@ def _lend_step(tables: Tables, level: int, record: bool):
         # x1: rule C with the orphan as destination. On a fresh fleet nothing covers the
         # lender's block from above (levels > `level` are empty); a planned state says who does.
         ranks = [r[k] for r in lend_rank]
-        minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad[lf])
+        minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad, lf)
         x1 = _choose(blocks, minima, ranks, n_ranks, depths, tables.n)[0]
         x1 = jnp.where(has, x1, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
         # x2: if the lender is no longer covered, rule C with the lender as destination.
-        minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad[lf])
+        minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad, lf)
         need2 = has & (minima[-1][0] < 1)
         x2 = _choose(blocks, minima, self_rank, n_ranks, depths, tables.n)[0]
         x2 = jnp.where(need2, x2, -1)

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..geometry.packing import Packing
 from .quadtree import _choose, _cover_minima, _fold, _spread
-from .rules import Outcome, Trace, _recover
+from .rules import Outcome, Trace, _finish, _level, _recover
 from .tables import Tables, quad_order
 
 
@@ -74,6 +74,17 @@ def recover_state(tables: Tables, occupant: list, failed: jax.Array,
     the trace are this call's only; ``outcome.occupant`` holds levels 2..L of the new state."""
     grids = remove_failed(tables, list(occupant), failed)
     return _recover(tables, failed, trace, grids, _promote_planned)
+
+
+def advance(tables: Tables, occupant: list, failed: jax.Array) -> tuple[list, Outcome]:
+    """:func:`recover_state` untraced, with the whole new state: the grids of every level
+    (level 1 included) and the outcome (moves: this call's)."""
+    grids = remove_failed(tables, list(occupant), failed)
+    moves = jnp.zeros(3, jnp.int32)
+    for level in range(2, tables.levels + 1):
+        grids, counts = _level(tables, grids, level, False, _promote_planned)
+        moves = moves + jnp.stack(counts).astype(jnp.int32)
+    return grids, _finish(tables, failed, grids, moves)
 
 
 def state_grids(packing: Packing, tables: Tables, level, cell) -> list[np.ndarray]:

@@ -1,0 +1,132 @@
+"""Sorties (SPEC 8): failures that keep coming, each an event that runs the rules again.
+
+One trial is one sortie. UAV ``u`` fails at its exponential lifetime (mean ``mtbf``, from
+the trial's own stream ``fold_in(fold_in(key, t), LIFETIME_SALT)``) if that is within the
+sortie, and at ``t = 0`` if the config's ``failures:`` batch takes it (drawn from
+``fold_in(key, t)`` as in a plain run). The events are a ``lax.while_loop`` over the
+trial's failures in time order, at most one step per UAV (the fixed bound), vmapped over
+trials: a finished trial's steps are masked out. Each step takes every failure at the
+earliest pending time (simultaneous failures are one event) and runs the rules on the
+planned state (:func:`mcres.engine.state.advance`).
+
+Transits are instantaneous here: a mover is over its new cell at the event, so coverage
+and QoC over time are the planned state's, piecewise constant between events.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .failures import FailureTables
+from .rules import _start
+from .state import advance
+from .tables import Tables
+
+#: Salt of the lifetimes' stream inside a trial's key (the t = 0 batch uses the key itself).
+LIFETIME_SALT = 0x5EC7
+
+
+class Sortie(NamedTuple):
+    """Per trial. Weights as in :class:`mcres.engine.rules.Outcome` (integers over
+    ``Tables.total_weight``); times in seconds."""
+
+    n_failures: jax.Array  # int32 UAVs failed within the sortie (t = 0 batch included)
+    n_events: jax.Array  # int32
+    lost: jax.Array  # bool, an event left the planned state without full coverage
+    loss_time: jax.Array  # float32 that event's time; the duration when none (censored)
+    coverage_s: jax.Array  # float32 integral of the covered fraction over the sortie, s
+    qoc_s: jax.Array  # float32 integral of the QoC over the sortie, s
+    coverage_at: jax.Array  # (G,) int32 covered weight at each grid time
+    quality_at: jax.Array  # (G,) int32 quality weight (x 2^(L-1)) at each grid time
+    moves: jax.Array  # (3,) int32 promote, lend, lender-promote over the sortie
+
+
+def failure_times(key: jax.Array, batch: jax.Array, duration: jax.Array,
+                  mtbf: jax.Array) -> jax.Array:
+    """Each UAV's failure time within the sortie (s): 0 for the t = 0 batch, its lifetime
+    when that is ``<= duration``, else +inf (it survives the sortie)."""
+    life = jax.random.exponential(jax.random.fold_in(key, LIFETIME_SALT), batch.shape) * mtbf
+    return jnp.where(batch, 0.0, jnp.where(life <= duration, life, jnp.inf))
+
+
+def sortie(tables: Tables, times: jax.Array, duration: jax.Array,
+           grid: jax.Array) -> Sortie:
+    """One sortie whose UAVs fail at ``times`` (s, +inf: never); ``grid`` (G,) the times at
+    which coverage and quality are sampled."""
+    n, total = tables.n, tables.total_weight
+    top = total * 2 ** (tables.levels - 1)  # quality weight of the fresh fleet
+    f32 = jnp.float32
+
+    class Carry(NamedTuple):
+        grids: list
+        known: jax.Array
+        t: jax.Array  # the last event's time
+        cov: jax.Array  # its covered weight (int32)
+        qual: jax.Array
+        cov_s: jax.Array
+        qual_s: jax.Array
+        lost: jax.Array
+        loss_time: jax.Array
+        cov_at: jax.Array
+        qual_at: jax.Array
+        events: jax.Array
+        moves: jax.Array
+
+    def pending(c: Carry) -> jax.Array:
+        return (~c.known & (times <= duration)).any()
+
+    def event(c: Carry) -> Carry:
+        now = jnp.where(c.known, jnp.inf, times).min()
+        known = c.known | (times == now)
+        grids, out = advance(tables, c.grids, known)
+        span = (now - c.t).astype(f32)
+        fresh_loss = ~out.success & ~c.lost
+        later = grid >= now
+        return Carry(
+            grids=grids, known=known, t=now, cov=out.covered_weight, qual=out.quality_weight,
+            cov_s=c.cov_s + c.cov.astype(f32) * span, qual_s=c.qual_s + c.qual.astype(f32) * span,
+            lost=c.lost | ~out.success, loss_time=jnp.where(fresh_loss, now, c.loss_time),
+            cov_at=jnp.where(later, out.covered_weight, c.cov_at),
+            qual_at=jnp.where(later, out.quality_weight, c.qual_at),
+            events=c.events + 1, moves=c.moves + out.moves)
+
+    start = Carry(
+        grids=_start(tables, jnp.zeros(n, bool)), known=jnp.zeros(n, bool), t=f32(0),
+        cov=jnp.int32(total), qual=jnp.int32(top), cov_s=f32(0), qual_s=f32(0),
+        lost=jnp.bool_(False), loss_time=jnp.asarray(duration, f32),
+        cov_at=jnp.full(grid.shape, total, jnp.int32), qual_at=jnp.full(grid.shape, top, jnp.int32),
+        events=jnp.int32(0), moves=jnp.zeros(3, jnp.int32))
+    # At most one event per UAV: the loop's fixed bound, which `pending` reaches first.
+    end = jax.lax.while_loop(lambda c: pending(c) & (c.events < n), event, start)
+    tail = (duration - end.t).astype(f32)
+    return Sortie(
+        n_failures=(times <= duration).sum(dtype=jnp.int32), n_events=end.events,
+        lost=end.lost, loss_time=end.loss_time,
+        coverage_s=(end.cov_s + end.cov.astype(f32) * tail) / total,
+        qoc_s=(end.qual_s + end.qual.astype(f32) * tail) / top,
+        coverage_at=end.cov_at, quality_at=end.qual_at, moves=end.moves)
+
+
+@partial(jax.jit, static_argnames=("fail", "batch"))
+def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
+                index: jax.Array, duration: jax.Array, mtbf: jax.Array, grid: jax.Array, *,
+                fail: Callable, batch: int = 32) -> Sortie:
+    """The sorties of trials ``index`` (one chunk), in batches of ``batch`` trials: a batch's
+    event loop runs only as long as its own busiest sortie."""
+    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
+    first = jax.vmap(lambda k: fail(k, ftables, params))(keys)
+    times = jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
+    size = index.shape[0]
+    step = min(batch, size)
+    while size % step:
+        step //= 2
+
+    def one_batch(times):
+        return jax.vmap(sortie, in_axes=(None, 0, None, None))(tables, times, duration, grid)
+
+    out = jax.lax.map(one_batch, times.reshape((size // step, step) + times.shape[1:]))
+    return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)
