@@ -123,8 +123,8 @@ def test_engine_sortie_matches_reference_sortie(uh_model):
         assert int(got.n_failures[t]) == want.n_failures
         assert int(got.n_events[t]) == len(want.events)
         assert bool(got.lost[t]) == want.lost and float(got.loss_time[t]) == want.loss_time
-        assert float(got.coverage_s[t]) / duration == pytest.approx(want.coverage_mean, abs=1e-4)
-        assert float(got.qoc_s[t]) / duration == pytest.approx(want.qoc_mean, abs=1e-4)
+        assert 1 - float(got.coverage_s[t]) / duration == pytest.approx(want.coverage_mean, abs=1e-5)
+        assert 1 - float(got.qoc_s[t]) / duration == pytest.approx(want.qoc_mean, abs=1e-5)
         kinds = [m.kind for e in want.events for m in e.outcome.moves]
         assert list(got.moves[t]) == [kinds.count(k) for k in ("promote", "lend", "lender-promote")]
         for g, at in enumerate(grid):

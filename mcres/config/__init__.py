@@ -11,6 +11,7 @@ from .schema import (
                      Expectation,
                      Fraction,
                      KOfN,
+                     Mission,
                      Packing,
                      Ring,
                      Run,
@@ -20,7 +21,7 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
+           "KOfN", "Mission", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
            "parse_config"]
 
 

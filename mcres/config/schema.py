@@ -153,6 +153,14 @@ class Transitions(_Model):
         return value
 
 
+class Mission(_Model):
+    """SPEC 8: the run's trials are sorties; every UAV fails at an exponential lifetime."""
+
+    duration_s: float = Field(gt=0, allow_inf_nan=False, description="the sortie's length, s")
+    mtbf_s: float = Field(gt=0, allow_inf_nan=False, description="mean time between failures "
+                          "of one UAV, s")
+
+
 class Base(_Model):
     """Where the fleet takes off for its initial deployment (ground level, z = 0)."""
 
@@ -189,6 +197,15 @@ class Config(_Model):
     transitions: Transitions = Transitions()
     base: Base | None = None  # absent: the area's south-west corner, heading east
     expect: list[Expectation] = []
+    mission: Mission | None = None  # SPEC 8; with it `failures:` is an optional t = 0 batch
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mission_batch(cls, value: Any) -> Any:
+        # Beside `mission:`, `failures:` only adds a batch at t = 0: absent, there is none.
+        if isinstance(value, dict) and value.get("mission") is not None and "failures" not in value:
+            return {**value, "failures": {"model": "k_of_n", "k": 0}}
+        return value
 
     @field_validator("failures", mode="before")
     @classmethod

@@ -9,6 +9,10 @@ trials: a finished trial's steps are masked out. Each step takes every failure a
 earliest pending time (simultaneous failures are one event) and runs the rules on the
 planned state (:func:`mcres.engine.state.advance`).
 
+Time integrals are kept as losses (uncovered weight, lost quality): a sortie that keeps its
+coverage then integrates exactly to zero in float32, where the covered weight times
+seconds would round.
+
 Transits are instantaneous here: a mover is over its new cell at the event, so coverage
 and QoC over time are the planned state's, piecewise constant between events.
 """
@@ -38,8 +42,8 @@ class Sortie(NamedTuple):
     n_events: jax.Array  # int32
     lost: jax.Array  # bool, an event left the planned state without full coverage
     loss_time: jax.Array  # float32 that event's time; the duration when none (censored)
-    coverage_s: jax.Array  # float32 integral of the covered fraction over the sortie, s
-    qoc_s: jax.Array  # float32 integral of the QoC over the sortie, s
+    coverage_s: jax.Array  # float32 integral of the uncovered fraction over the sortie, s
+    qoc_s: jax.Array  # float32 integral of the QoC loss (1 - QoC) over the sortie, s
     coverage_at: jax.Array  # (G,) int32 covered weight at each grid time
     quality_at: jax.Array  # (G,) int32 quality weight (x 2^(L-1)) at each grid time
     moves: jax.Array  # (3,) int32 promote, lend, lender-promote over the sortie
@@ -67,7 +71,7 @@ def sortie(tables: Tables, times: jax.Array, duration: jax.Array,
         t: jax.Array  # the last event's time
         cov: jax.Array  # its covered weight (int32)
         qual: jax.Array
-        cov_s: jax.Array
+        cov_s: jax.Array  # integrals of the uncovered and the lost quality weight, weight x s
         qual_s: jax.Array
         lost: jax.Array
         loss_time: jax.Array
@@ -88,7 +92,8 @@ def sortie(tables: Tables, times: jax.Array, duration: jax.Array,
         later = grid >= now
         return Carry(
             grids=grids, known=known, t=now, cov=out.covered_weight, qual=out.quality_weight,
-            cov_s=c.cov_s + c.cov.astype(f32) * span, qual_s=c.qual_s + c.qual.astype(f32) * span,
+            cov_s=c.cov_s + (total - c.cov).astype(f32) * span,
+            qual_s=c.qual_s + (top - c.qual).astype(f32) * span,
             lost=c.lost | ~out.success, loss_time=jnp.where(fresh_loss, now, c.loss_time),
             cov_at=jnp.where(later, out.covered_weight, c.cov_at),
             qual_at=jnp.where(later, out.quality_weight, c.qual_at),
@@ -106,8 +111,8 @@ def sortie(tables: Tables, times: jax.Array, duration: jax.Array,
     return Sortie(
         n_failures=(times <= duration).sum(dtype=jnp.int32), n_events=end.events,
         lost=end.lost, loss_time=end.loss_time,
-        coverage_s=(end.cov_s + end.cov.astype(f32) * tail) / total,
-        qoc_s=(end.qual_s + end.qual.astype(f32) * tail) / top,
+        coverage_s=(end.cov_s + (total - end.cov).astype(f32) * tail) / total,
+        qoc_s=(end.qual_s + (top - end.qual).astype(f32) * tail) / top,
         coverage_at=end.cov_at, quality_at=end.qual_at, moves=end.moves)
 
 

@@ -27,13 +27,17 @@ class RunResult:
     model: Model
     points: list[Point]
     provenance: dict
+    mission: dict | None = None  # the sorties' block (SPEC 8), with a `mission:` config
 
     def summary(self) -> dict:
         total = self.model.tables.total_weight
-        return {
+        out = {
             "points": [point_summary(p.params, p.acc, total) for p in self.points],
             "provenance": self.provenance,
         }
+        if self.mission is not None:
+            out["mission"] = self.mission
+        return out
 
     def frame(self) -> pd.DataFrame:
         """A row per point, nested estimates flattened to dotted column names."""
@@ -109,7 +113,18 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         simulator.save_tables(cache)
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
-    return RunResult(config, model, points, provenance)
+    return RunResult(config, model, points, provenance, _mission(model))
+
+
+def _mission(model: Model) -> dict | None:
+    """The sorties of a ``mission:`` config (SPEC 8), summarised; None without one."""
+    if model.config.mission is None:
+        return None
+    from .mission import mission_summary, run_mission
+
+    tables = model.tables
+    return mission_summary(model.config, run_mission(model), tables.total_weight,
+                           tables.total_weight * 2 ** (tables.levels - 1))
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,

@@ -26,6 +26,7 @@ from .curves import (
                      resilience_curves,
 )
 from .maps import criticality_map, deployment_map, scenario_panels
+from .mission import coverage_over_time, survival_curve
 from .paths import (
                      MAX_PATHS,
                      FlightPaths,
@@ -46,9 +47,9 @@ from .style import (
 )
 
 __all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "STYLE", "FlightPaths",
-           "convergence", "criticality_map", "deployment_map", "deployment_paths", "flight_paths",
+           "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "flight_paths",
            "level_colour", "level_distribution", "longest_flight", "qoc_distribution",
            "recovery_time_distribution", "resilience_curves", "scenario_panels", "setting_label",
-           "subset", "transition_detail", "transition_paths"]
+           "subset", "survival_curve", "transition_detail", "transition_paths"]
 
 

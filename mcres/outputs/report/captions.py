@@ -95,7 +95,34 @@ def figure_specs(run: SavedRun, example: Example,
     ]
     if transits is not None:
         _add_transit_specs(specs, run, transits)
+    if run.summary.get("mission"):
+        specs += _mission_specs(run.summary["mission"])
     return specs
+
+
+def _mission_specs(mission: dict) -> list[FigureSpec]:
+    """The two figures of a run of sorties (SPEC 8)."""
+    loss = mission["loss_time"]
+    hours = mission["duration_s"] / 3600
+    return [
+        FigureSpec(
+            "fig-survival", "Survival of full coverage",
+            f"Over {mission['trials']:,} sorties of {hours:g} h, UAVs failing at exponential "
+            f"lifetimes of mean {mission['mtbf_s']:g} s ({mission['failures_mean']:.1f} "
+            f"failures per sortie on average): the share of sorties whose plan still gives "
+            f"full coverage at each time, with its 95 % Wilson band. "
+            f"{100 * loss['lost_fraction']:.1f} % lose it before the end; the restricted "
+            f"mean time to the first loss is {loss['restricted_mean'] / 3600:.2f} h. Transits "
+            f"are instantaneous in sorties: a mover covers its new cell at once.",
+            lambda fig: figures.survival_curve(mission, fig=fig)),
+        FigureSpec(
+            "fig-coverage-time", "Coverage over the sortie",
+            f"The coverage fraction and the QoC at each time into the sortie: mean over the "
+            f"sorties and the band from their 5 % to their 95 % quantile. Averaged over the "
+            f"sortie, coverage is {mission['coverage_mean']['mean']:.4f} and QoC "
+            f"{mission['qoc_mean']['mean']:.4f}.",
+            lambda fig: figures.coverage_over_time(mission, fig=fig)),
+    ]
 
 
 def _add_transit_specs(specs: list[FigureSpec], run: SavedRun, transits: Transits) -> None:

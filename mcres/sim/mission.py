@@ -1,0 +1,192 @@
+"""The Monte Carlo of sorties (SPEC 8): chunks of the engine's sortie program, folded into
+fixed-size totals, and the ``mission`` block of ``summary.json``.
+
+Trial ``t`` is ``fold_in(key(seed), t)`` as in a plain run (its t = 0 batch is the plain
+run's failures, its lifetimes a stream of their own), so results do not depend on the chunk
+size. Memory does not grow with the trials: per grid time a histogram of coverage and of
+QoC, and loss times in one-second bins.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..engine.failures import build_failure_tables, sampler
+from ..engine.mission import run_sorties
+from ..engine.tables import Tables
+from .model import Model
+from .stats import mean_bounds, wilson_interval
+
+#: Sample times over a sortie (both ends included) for the survival and coverage curves.
+GRID_POINTS = 97
+
+#: Coverage and QoC histograms per grid time: this many bins on [0, 1) plus one for exactly 1.
+CURVE_BINS = 1000
+
+#: Trials per engine call.
+MISSION_CHUNK = 4096
+
+
+@dataclass
+class MissionTotals:
+    """Running totals of a run's sorties (integers, but for the float time integrals)."""
+
+    duration: float
+    n: int
+    grid: np.ndarray = None  # (G,) sample times, s
+    trials: int = 0
+    failures: int = 0
+    failures_sq: int = 0
+    events: int = 0
+    lost: int = 0
+    loss_s: float = 0.0  # sum of the (censored) loss times, s
+    moves: np.ndarray = None  # (3,) promote, lend, lender-promote
+    coverage_s: float = 0.0  # sums over trials of the time averages and of their squares
+    coverage_sq: float = 0.0
+    qoc_s: float = 0.0
+    qoc_sq: float = 0.0
+    surviving: np.ndarray = None  # (G,) trials whose plan still has full coverage at grid[g]
+    loss_hist: np.ndarray = None  # loss times (censored at the duration) in 1 s bins
+    coverage_hist: np.ndarray = None  # (G, CURVE_BINS + 1)
+    qoc_hist: np.ndarray = None
+    coverage_at: np.ndarray = None  # (G,) sums over trials of the covered weight at grid[g]
+    quality_at: np.ndarray = None  # (G,) the same of the quality weight
+    wall_s: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        G = GRID_POINTS
+        self.grid = np.linspace(0.0, self.duration, G).astype(np.float32)
+        self.moves = np.zeros(3, np.int64)
+        self.surviving = np.zeros(G, np.int64)
+        self.loss_hist = np.zeros(int(math.floor(self.duration)) + 1, np.int64)
+        self.coverage_hist = np.zeros((G, CURVE_BINS + 1), np.int64)
+        self.qoc_hist = np.zeros((G, CURVE_BINS + 1), np.int64)
+        self.coverage_at = np.zeros(G, np.int64)
+        self.quality_at = np.zeros(G, np.int64)
+
+    def add(self, rows: dict, total: int, top: int) -> None:
+        """Fold one chunk's valid rows (numpy, per trial) in."""
+        count = rows["n_failures"].astype(np.int64)
+        self.trials += len(count)
+        self.failures += int(count.sum())
+        self.failures_sq += int((count**2).sum())
+        self.events += int(rows["n_events"].sum())
+        lost, loss = rows["lost"].astype(bool), rows["loss_time"].astype(np.float64)
+        self.lost += int(lost.sum())
+        self.loss_s += float(loss.sum())
+        self.coverage_at += rows["coverage_at"].astype(np.int64).sum(axis=0)
+        self.quality_at += rows["quality_at"].astype(np.int64).sum(axis=0)
+        self.moves += rows["moves"].sum(axis=0)
+        # The engine integrates losses: the averages are one minus them.
+        cov, qoc = (1.0 - rows[k].astype(np.float64) / self.duration
+                    for k in ("coverage_s", "qoc_s"))
+        self.coverage_s += float(cov.sum())
+        self.coverage_sq += float((cov**2).sum())
+        self.qoc_s += float(qoc.sum())
+        self.qoc_sq += float((qoc**2).sum())
+        # A plan lost at `loss` lacks full coverage from then on (the grid includes t = loss).
+        alive = ~lost[:, None] | (loss[:, None] > self.grid[None, :])
+        self.surviving += alive.sum(axis=0)
+        seconds = np.minimum(np.floor(loss).astype(np.int64), len(self.loss_hist) - 1)
+        self.loss_hist += np.bincount(seconds, minlength=len(self.loss_hist))
+        for hist, key, scale in ((self.coverage_hist, "coverage_at", total),
+                                 (self.qoc_hist, "quality_at", top)):
+            # Exact integers: bin = floor(value * CURVE_BINS / scale), exactly 1 in the last.
+            bins = (rows[key].astype(np.int64) * CURVE_BINS) // scale
+            for g in range(bins.shape[1]):
+                hist[g] += np.bincount(bins[:, g], minlength=CURVE_BINS + 1)
+
+
+def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
+                chunk_size: int = MISSION_CHUNK, progress=None) -> MissionTotals:
+    """Every sortie of ``model``'s config (``mission:`` set): totals for the summary."""
+    config = model.config
+    mission = config.mission
+    trials = config.run.trials if trials is None else trials
+    seed = config.run.seed if seed is None else seed
+    tables: Tables = model.tables
+    n = model.packing.n_leaves
+    fail, params = sampler([config.failures], n)
+    ftables = build_failure_tables(model.packing)
+    totals = MissionTotals(mission.duration_s, n)
+    top = tables.total_weight * 2 ** (tables.levels - 1)
+    key = jax.random.key(seed)
+    size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))
+    duration, mtbf = jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s)
+    grid = jnp.asarray(totals.grid)
+    t0 = time.perf_counter()
+    for start in range(0, trials, size):
+        index = jnp.arange(start, start + size, dtype=jnp.int32)
+        out = run_sorties(tables, ftables, params[0], key, index, duration, mtbf, grid, fail=fail)
+        rows = jax.device_get(out._asdict())
+        if "compile" not in totals.timings:
+            totals.timings["compile"] = round(time.perf_counter() - t0, 3)
+        valid = min(size, trials - start)
+        totals.add({k: np.asarray(v)[:valid] for k, v in rows.items()}, tables.total_weight, top)
+        if progress is not None:
+            progress(valid)
+    totals.wall_s = time.perf_counter() - t0
+    return totals
+
+
+def _loss_quantile(hist: np.ndarray, q: float) -> float:
+    """The ``q`` quantile of the censored loss times, seconds (rounded down to 1 s)."""
+    cum = np.cumsum(hist)
+    return float(np.searchsorted(cum, q * cum[-1], side="left"))
+
+
+def _curve_quantile(hist: np.ndarray, q: float) -> float:
+    cum = np.cumsum(hist)
+    return float(np.searchsorted(cum, q * cum[-1], side="left")) / CURVE_BINS
+
+
+def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict:
+    """The ``mission`` block of ``summary.json`` (SPEC 8)."""
+    m, t = config.mission, totals.trials
+    p = 1 - math.exp(-m.duration_s / m.mtbf_s)
+    low, high = wilson_interval(totals.surviving / t, t)
+    times = [float(g) for g in totals.grid]
+
+    def curve(sums, hist, scale):
+        """Mean (exact) with the 5 % and 95 % quantiles (to 1e-3, rounded down)."""
+        return {"time_s": times, "mean": [float(v / (scale * t)) for v in sums],
+                "p05": [_curve_quantile(h, 0.05) for h in hist],
+                "p95": [_curve_quantile(h, 0.95) for h in hist]}
+
+    def mean(value, sq):
+        # Two-sided 95 %: each one-sided bound at 97.5 %.
+        lo, hi = mean_bounds(value, sq, t, 0.975, 0.0, 1.0)
+        return {"mean": value / t, "ci": [float(lo), float(hi)]}
+
+    return {
+        "duration_s": m.duration_s,
+        "mtbf_s": m.mtbf_s,
+        "trials": t,
+        "transits": "instantaneous",
+        "failures_mean": totals.failures / t,
+        "failures_expected_lifetimes": totals.n * p,
+        "events_mean": totals.events / t,
+        "moves_mean": {k: float(v / t) for k, v in
+                       zip(("promote", "lend", "lender-promote"), totals.moves)},
+        "coverage_mean": mean(totals.coverage_s, totals.coverage_sq),
+        "qoc_mean": mean(totals.qoc_s, totals.qoc_sq),
+        "loss_time": {
+            "lost_fraction": totals.lost / t,
+            "restricted_mean": totals.loss_s / t,
+            "p05": _loss_quantile(totals.loss_hist, 0.05),
+            "p50": _loss_quantile(totals.loss_hist, 0.50),
+        },
+        "survival": {"time_s": times, "fraction": [float(s / t) for s in totals.surviving],
+                     "ci_low": [float(v) for v in low], "ci_high": [float(v) for v in high]},
+        "coverage_over_time": curve(totals.coverage_at, totals.coverage_hist, total),
+        "qoc_over_time": curve(totals.quality_at, totals.qoc_hist, top),
+        "recovery_time": None,  # transits are instantaneous in sorties (not timed yet)
+        "trials_per_s": round(t / totals.wall_s, 1) if totals.wall_s > 0 else None,
+    }
