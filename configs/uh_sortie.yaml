@@ -22,3 +22,9 @@ mission: {duration_s: 14400, mtbf_s: 4000}
 # run's transit times would only time an empty t = 0 batch here.
 transitions: {enabled: false}
 run: {trials: 4096, seed: 0}
+# The CI gate (mcres check) over the sorties; measured at 4,096 sorties, seed 0: survival
+# at 3 h 0.9912, time-averaged coverage 0.9859, loss time p05 11,994 s.
+expect:
+  - {metric: "survival_at:10800", op: ">=", value: 0.95}
+  - {metric: mission_coverage_mean, op: ">=", value: 0.98}
+  - {metric: loss_time_p05, op: ">=", value: 10800}

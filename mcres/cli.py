@@ -212,6 +212,8 @@ def cmd_scenario(args) -> int:
     from .sim.scenario import scenario_document, scenarios
 
     model = Model(config)
+    if args.then:
+        return _scenario_then(args, model)
     if args.fail_file:
         path = Path(args.fail_file)
         try:
@@ -231,6 +233,28 @@ def cmd_scenario(args) -> int:
             timed = f", recovery {doc['recovery_time']:.2f} s" if "recovery_time" in doc else ""
             print(f"failed {doc['failed']}: {'success' if doc['success'] else 'NOT covered'}, "
                   f"QoC {doc['qoc']:.4f}, levels {doc['levels']}{timed}; moves: {moved or 'none'}")
+    return 0
+
+
+def _scenario_then(args, model) -> int:
+    """``mcres scenario --fail IDS --then T:IDS ...``: events over time (SPEC 8)."""
+    from .sim.events import events_document, run_events, then_batches
+
+    if args.fail_file:
+        raise ConfigError("--then", "takes one scenario: use --fail, not --fail-file")
+    first = _ids(args.fail or "", "--fail")
+    model.failed_mask(first)  # the first batch's ids: in range, each once
+    batches = then_batches(first, args.then, model.packing.n_leaves)
+    doc = events_document(model, batches, run_events(model, batches, args.phase, flights=True))
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    for event in doc["events"]:
+        moved = ", ".join(f"{m['uav']} {m['kind']} to level {m['to_level']}" for m in event["moves"])
+        timed = f", recovery {event['recovery_time']:.2f} s" if "recovery_time" in event else ""
+        print(f"t = {event['time']:g} s, failed {event['new_failures']}: "
+              f"{'success' if event['success'] else 'NOT covered'}, QoC {event['qoc']:.4f}, "
+              f"levels {event['levels']}{timed}; moves: {moved or 'none'}")
     return 0
 
 
@@ -308,6 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--phase", type=_phase, metavar="PHI",
                    help="level 1's phase at the failures, radians (default: the config's "
                         "transitions.failure_phase, else 0)")
+    p.add_argument("--then", action="append", metavar="T:IDS",
+                   help="later failures at T seconds (repeatable, times increasing; SPEC 8)")
     p.add_argument("--json", action="store_true")
     _cache_flag(p)
     p.set_defaults(func=cmd_scenario)

@@ -7,6 +7,7 @@ one function there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -23,6 +24,8 @@ class MetricName:
     description: str
     per_level: bool = False
     timed: bool = False  # needs transit times (SPEC 6)
+    mission: bool = False  # judged over sorties (SPEC 8): needs a mission: block
+    seconds: bool = False  # spelt ``name:<seconds>`` (a time into the sortie)
 
 
 #: Every metric an expectation can name.
@@ -36,16 +39,38 @@ METRICS: dict[str, MetricName] = {
                                   per_level=True),
     "recovery_time_mean": MetricName("mean recovery time, seconds (SPEC 6)", timed=True),
     "recovery_time_p95": MetricName("95th percentile of recovery time, seconds", timed=True),
+    "survival_at": MetricName("share of sorties whose plan still gives full coverage at "
+                              "<seconds> into the sortie (SPEC 8)", mission=True, seconds=True),
+    "mission_coverage_mean": MetricName("mean over sorties of the time-averaged coverage",
+                                        mission=True),
+    "loss_time_p05": MetricName("5th percentile of the time of the first loss of full "
+                                "coverage (censored at the sortie's end), seconds", mission=True),
 }
 
 
-def parse_metric(name: str, levels: int) -> tuple[str, int | None]:
-    """The metric and level an expectation names; ConfigError (field ``metric``) if unknown."""
+def parse_metric(name: str, levels: int) -> tuple[str, int | float | None]:
+    """The metric and level (or seconds, for ``survival_at:<seconds>``) an expectation names;
+    ConfigError (field ``metric``) if unknown."""
+    base, colon, seconds = name.partition(":")
+    if colon:
+        if not METRICS.get(base, MetricName("")).seconds:
+            raise ConfigError("metric", f"{base} takes no ':<seconds>', got {name!r}")
+        try:
+            value = float(seconds)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value) or value < 0:
+            raise ConfigError("metric", f"{base} needs a time in seconds >= 0, as in "
+                                        f"{base}:3600; got {name!r}")
+        return base, value
     base, dot, suffix = name.partition(".")
     metric = METRICS.get(base)
-    known = ", ".join(f"{k}.<level>" if m.per_level else k for k, m in METRICS.items())
+    known = ", ".join(f"{k}.<level>" if m.per_level else f"{k}:<seconds>" if m.seconds else k
+                      for k, m in METRICS.items())
     if metric is None:
         raise ConfigError("metric", f"unknown metric {name!r} (known: {known})")
+    if metric.seconds:
+        raise ConfigError("metric", f"{base} needs a time, as in {base}:3600; got {name!r}")
     if not metric.per_level:
         if dot:
             raise ConfigError("metric", f"{base} takes no level, got {name!r}")
@@ -77,9 +102,19 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
         except ConfigError as err:
             problems.append((k, "metric", err.problem))
         else:
-            if METRICS[e.metric.partition(".")[0]].timed and not config.timed:
+            metric = METRICS[e.metric.partition(".")[0].partition(":")[0]]
+            if metric.timed and not config.timed:
                 problems.append((k, "metric", f"{e.metric} needs transit times "
                                  "(transitions.enabled: true and packing.levels >= 2)"))
+            if metric.mission and config.mission is None:
+                problems.append((k, "metric", f"{e.metric} is judged over sorties: the config "
+                                 "needs a mission: block (SPEC 8)"))
+            elif metric.seconds and parse_metric(e.metric, 1)[1] > config.mission.duration_s:
+                problems.append((k, "metric", f"{e.metric} asks past the sortie's end "
+                                 f"(mission.duration_s = {config.mission.duration_s:g})"))
+            elif metric.mission and e.at is not None:
+                problems.append((k, "at", f"{e.metric} is judged over the sorties, which "
+                                 "have no sweep point"))
         try:
             point_index(config, e.at)
         except ConfigError as err:

@@ -40,6 +40,7 @@ from ..config import Config, ConfigError
 from ..config.metrics import expectation_problems, parse_metric, point_index
 from ..geometry.levels import quality_unit
 from ..sim.accumulator import HIST_BINS, TIME_BIN_MS, Accumulator
+from ..sim.mission import run_mission
 from ..sim.model import Model
 from ..sim.simulator import Simulator
 from ..sim.stats import mean_bounds, proportion_bounds, quantile_bounds
@@ -144,6 +145,24 @@ BOUNDS: dict[str, Callable] = {
 }
 
 
+def _loss_time_p05(totals, tables, level, confidence):
+    # Loss-time bin j holds [j, j + 1) seconds; the last bin is the censored end.
+    j = np.arange(len(totals.loss_hist), dtype=float)
+    return Bounds(*quantile_bounds(totals.loss_hist, 0.05, confidence, j,
+                                   np.minimum(j + 1, totals.duration)))
+
+
+#: The bounds of the metrics judged over sorties (SPEC 8), ``(totals, tables, seconds, c)``
+#: with :class:`mcres.sim.mission.MissionTotals`.
+MISSION_BOUNDS: dict[str, Callable] = {
+    "survival_at": lambda totals, tables, seconds, c: _proportion(
+        int(totals.surviving_at[totals.at.index(seconds)]), totals.trials, c),
+    "mission_coverage_mean": lambda totals, tables, seconds, c: _mean(
+        totals.coverage_s, totals.coverage_sq, totals.trials, c, 1.0),
+    "loss_time_p05": _loss_time_p05,
+}
+
+
 @dataclass(frozen=True)
 class Verdict:
     """One expectation's outcome at the look the gate stopped at."""
@@ -234,13 +253,20 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
     for i, point in zip(index, points):
         runs.setdefault(point, (i, Accumulator(tables.levels, tables.n)))
 
+    at = tuple(sorted({arg for metric, arg in metrics if metric == "survival_at"}))
+    sorties = any(metric in MISSION_BOUNDS for metric, _ in metrics)
     for n in looks:
         for i, acc in runs.values():
             simulator.run_point(i, n, seed, acc=acc)  # continues acc from acc.trials
+        # Sorties are keyed by index too: n of them from scratch are the first n of any run.
+        totals = run_mission(simulator.model, n, seed, at=at) if sorties else None
         verdicts = []
         for e, (metric, level), point in zip(config.expect, metrics, points):
             c = look_confidence(e.confidence, len(looks))
-            b = BOUNDS[metric](runs[point][1], simulator.model.tables, level, c)
+            if metric in MISSION_BOUNDS:
+                b = MISSION_BOUNDS[metric](totals, simulator.model.tables, level, c)
+            else:
+                b = BOUNDS[metric](runs[point][1], simulator.model.tables, level, c)
             verdicts.append(Verdict(e.metric, e.op, e.value, e.confidence, e.at,
                                     point.model_dump(), n, c, b.estimate, b.low, b.high,
                                     verdict(e.op, e.value, b.low, b.high)))

@@ -8,31 +8,65 @@ events inside one program (:mod:`mcres.engine.mission`).
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..config import ConfigError
 from ..engine.state import recover_state, state_grids
+from ..transits.sortie import event_flights
 from .model import Model
-from .scenario import Scenario, _describe
+from .scenario import Scenario, _describe, scenario_document
 
 _recover = jax.jit(recover_state, static_argnames="trace")
 
 
-def run_events(model: Model, batches) -> list[Scenario]:
+def run_events(model: Model, batches, phase: float | None = None,
+               flights: bool = False) -> list[Scenario]:
     """``batches``: ``[(time, ids), ...]`` in time order; one :class:`Scenario` per event,
-    its moves the event's own, its ``failed`` every failure known after it."""
+    its moves the event's own, its ``failed`` every failure known after it. With
+    transitions and ``flights``, each event's movers are flown (:mod:`mcres.transits.sortie`)
+    with level 1's phase ``phase`` at ``t = 0`` (default: the config's
+    ``transitions.failure_phase``, else 0)."""
     n = model.packing.n_leaves
     where = {u: (1, tuple(int(v) for v in ij)) for u, ij in enumerate(model.packing.cells[0])}
     known = np.zeros(n, dtype=bool)
+    timed = flights and model.timed
+    if phase is None:
+        phase = model.config.transitions.failure_phase or 0.0
+    refs, arrived = {1: float(phase)}, np.zeros(n)  # phase references; when each UAV joins
     out = []
-    for _, ids in batches:
+    for time, ids in batches:
         known = known.copy()
         known[list(ids)] = True
         event = from_state(model, where, known)
-        where = {u: (lv, c) for u, (lv, c) in enumerate(zip(event.level, event.cell)) if lv}
+        after = {u: (lv, c) for u, (lv, c) in enumerate(zip(event.level, event.cell)) if lv}
+        if timed:
+            movers = [(u, *where[u], *after[u]) for u in sorted(after) if after[u] != where[u]]
+            event = replace(event, flights=_fly_event(model, movers, refs, arrived, float(time)))
+        where = after
         out.append(event)
     return out
+
+
+def _fly_event(model: Model, movers: list, refs: dict, arrived: np.ndarray, time: float):
+    """The flights of one event's ``movers`` ``(uav, from_level, from_cell, to_level,
+    to_cell)``; ``arrived`` (when each UAV is over its planned circle) is updated."""
+    packing = model.packing
+
+    def centre(level, cell):
+        return packing.origin + (np.asarray(cell, dtype=np.float64) + 0.5) * packing.side(level)
+
+    # A mover still flying breaks off when it joins its circle, else at the event.
+    legs = [(u, lv, centre(lv, c), tl, centre(tl, tc), max(time, float(arrived[u])))
+            for u, lv, c, tl, tc in movers]
+    flown = event_flights(model.motion, legs, refs, time)
+    for f in flown.flights:
+        arrived[f.uav] = time + f.arrival
+    return flown
 
 
 def from_state(model: Model, where: dict, failed) -> Scenario:
@@ -46,3 +80,48 @@ def from_state(model: Model, where: dict, failed) -> Scenario:
     failed = np.asarray(failed, dtype=bool)
     outcome, trace = jax.device_get(_recover(tables, grids, jnp.asarray(failed), trace=True))
     return _describe(packing, tables, failed, outcome, trace, start=where)
+
+
+def then_batches(first: list[int], then: list[str], n: int) -> list[tuple[float, list[int]]]:
+    """The events of ``mcres scenario --fail IDS --then T:IDS ...``: the first batch at
+    ``t = 0``, then each ``T:IDS`` (seconds, strictly increasing, > 0; ids in range and not
+    failed before). ConfigError naming ``--then`` (or ``--fail``) otherwise."""
+    batches, seen, last = [(0.0, list(first))], set(first), 0.0
+    for text in then:
+        when, colon, ids = text.partition(":")
+        try:
+            time = float(when)
+        except ValueError:
+            time = math.nan
+        if not colon or not math.isfinite(time):
+            raise ConfigError("--then", f"{text!r} is not TIME:IDS (seconds, then UAV ids), "
+                                        f"as in 300:18,19")
+        if time <= last:
+            raise ConfigError("--then", f"{text!r}: times must increase (after {last:g} s)")
+        batch = []
+        for token in (t.strip() for t in ids.split(",") if t.strip()):
+            if not token.lstrip("-").isdigit():
+                raise ConfigError("--then", f"{token!r} in {text!r} is not a UAV id")
+            u = int(token)
+            if not 0 <= u < n:
+                raise ConfigError("--then", f"UAV id {u} in {text!r} is out of range 0..{n - 1}")
+            if u in seen:
+                raise ConfigError("--then", f"UAV {u} in {text!r} has already failed")
+            seen.add(u)
+            batch.append(u)
+        batches.append((time, batch))
+        last = time
+    return batches
+
+
+def events_document(model: Model, batches, events: list[Scenario]) -> dict:
+    """The JSON of ``mcres scenario --then``: every event's document (its own moves, with
+    paths when timed, and the state after it) and the final state."""
+    docs = []
+    for (time, ids), event in zip(batches, events):
+        doc = scenario_document(model, event)
+        docs.append({"time": time, "new_failures": sorted(ids), **doc})
+    last = docs[-1]
+    final = {k: last[k] for k in ("failed", "success", "qoc", "coverage", "levels", "uavs",
+                                  "uncovered")}
+    return {"events": docs, "final": final}

@@ -39,6 +39,7 @@ class MissionTotals:
 
     duration: float
     n: int
+    at: tuple = ()  # times (s) at which `surviving_at` counts the sorties that keep coverage
     grid: np.ndarray = None  # (G,) sample times, s
     trials: int = 0
     failures: int = 0
@@ -57,6 +58,7 @@ class MissionTotals:
     qoc_hist: np.ndarray = None
     coverage_at: np.ndarray = None  # (G,) sums over trials of the covered weight at grid[g]
     quality_at: np.ndarray = None  # (G,) the same of the quality weight
+    surviving_at: np.ndarray = None  # (len(at),)
     wall_s: float = 0.0
     timings: dict = field(default_factory=dict)
 
@@ -70,6 +72,7 @@ class MissionTotals:
         self.qoc_hist = np.zeros((G, CURVE_BINS + 1), np.int64)
         self.coverage_at = np.zeros(G, np.int64)
         self.quality_at = np.zeros(G, np.int64)
+        self.surviving_at = np.zeros(len(self.at), np.int64)
 
     def add(self, rows: dict, total: int, top: int) -> None:
         """Fold one chunk's valid rows (numpy, per trial) in."""
@@ -94,6 +97,8 @@ class MissionTotals:
         # A plan lost at `loss` lacks full coverage from then on (the grid includes t = loss).
         alive = ~lost[:, None] | (loss[:, None] > self.grid[None, :])
         self.surviving += alive.sum(axis=0)
+        for k, when in enumerate(self.at):
+            self.surviving_at[k] += int((~lost | (loss > when)).sum())
         seconds = np.minimum(np.floor(loss).astype(np.int64), len(self.loss_hist) - 1)
         self.loss_hist += np.bincount(seconds, minlength=len(self.loss_hist))
         for hist, key, scale in ((self.coverage_hist, "coverage_at", total),
@@ -105,8 +110,9 @@ class MissionTotals:
 
 
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
-                chunk_size: int = MISSION_CHUNK, progress=None) -> MissionTotals:
-    """Every sortie of ``model``'s config (``mission:`` set): totals for the summary."""
+                chunk_size: int = MISSION_CHUNK, progress=None, at: tuple = ()) -> MissionTotals:
+    """Every sortie of ``model``'s config (``mission:`` set): totals for the summary (and
+    the sorties still fully covered at the times ``at``, for the gate)."""
     config = model.config
     mission = config.mission
     trials = config.run.trials if trials is None else trials
@@ -115,7 +121,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     n = model.packing.n_leaves
     fail, params = sampler([config.failures], n)
     ftables = build_failure_tables(model.packing)
-    totals = MissionTotals(mission.duration_s, n)
+    totals = MissionTotals(mission.duration_s, n, tuple(at))
     top = tables.total_weight * 2 ** (tables.levels - 1)
     key = jax.random.key(seed)
     size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))

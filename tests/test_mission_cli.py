@@ -1,0 +1,135 @@
+"""Sorties on the command line (SPEC 8): the run's mission block, the gate's metrics,
+``scenario --then`` and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mcres.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+UH = ROOT / "configs" / "uh.yaml"
+SORTIE = ROOT / "configs" / "uh_sortie.yaml"
+
+SMALL = """
+area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
+vehicle: {min_loiter_radius: 60, speed: 15}
+transitions: {enabled: false}
+mission: {duration_s: 3600, mtbf_s: 1200}
+run: {trials: 64}
+"""
+
+
+def mcres(*args):
+    return subprocess.run([sys.executable, "-m", "mcres.cli", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
+    config = tmp_path / "small.yaml"
+    config.write_text(SMALL)
+    out = tmp_path / "out"
+    assert main(["run", str(config), "--out", str(out), "--quiet"]) == 0
+    m = json.loads((out / "summary.json").read_text())["mission"]
+    assert m["trials"] == 64 and m["duration_s"] == 3600 and m["mtbf_s"] == 1200
+    s = m["survival"]
+    assert s["time_s"][0] == 0 and s["time_s"][-1] == 3600
+    assert all(a >= b for a, b in zip(s["fraction"], s["fraction"][1:]))  # never recovers
+    assert all(lo <= f <= hi for lo, f, hi in zip(s["ci_low"], s["fraction"], s["ci_high"]))
+    assert s["fraction"][-1] == pytest.approx(1 - m["loss_time"]["lost_fraction"])
+    assert 0 <= m["loss_time"]["p05"] <= m["loss_time"]["p50"] <= 3600
+    for key in ("coverage_over_time", "qoc_over_time"):
+        c = m[key]
+        # (The mean may lie outside the 5-95 % band: a few sorties at 0 pull it below p05.)
+        assert all(lo <= hi for lo, hi in zip(c["p05"], c["p95"]))
+        assert all(0 <= mean <= 1 for mean in c["mean"]) and c["mean"][0] == 1.0
+    assert m["qoc_over_time"]["mean"][0] <= 1.0 and m["qoc_mean"]["mean"] < 1.0
+    html = (out / "report.html").read_text()
+    assert "fig-survival" in html and "fig-coverage-time" in html
+
+
+def test_check_judges_sortie_metrics(tmp_path, capsys):
+    config = tmp_path / "gate.yaml"
+    # At MTBF 1200 s over an hour 95 % of the fleet fails: coverage is lost in some
+    # sorties, so full survival at the end is false and survival at t = 0 is true.
+    config.write_text(SMALL + """expect:
+  - {metric: "survival_at:0", op: ">=", value: 0.9}
+  - {metric: mission_coverage_mean, op: "<=", value: 1.0}
+  - {metric: "survival_at:3600", op: ">=", value: 0.999}
+""")
+    code = main(["check", str(config), "--trials", "256", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    verdicts = {v["metric"]: v["verdict"] for v in doc["verdicts"]}
+    assert verdicts == {"survival_at:0": "PASS", "mission_coverage_mean": "PASS",
+                        "survival_at:3600": "FAIL"}
+    assert code == 1
+
+
+@pytest.mark.parametrize("patch, field", [
+    ("mission: {duration_s: 3600, mtbf_s: 1200}", None),
+    ("mission: {duration_s: 0, mtbf_s: 2000}", "mission.duration_s"),
+    ("mission: {duration_s: -5, mtbf_s: 2000}", "mission.duration_s"),
+    ("mission: {duration_s: 3600, mtbf_s: 0}", "mission.mtbf_s"),
+    ("mission: {duration_s: 3600, mtbf_s: -1}", "mission.mtbf_s"),
+])
+def test_bad_mission_exits_2_naming_the_field(tmp_path, patch, field, capsys):
+    if field is None:
+        return  # the good block itself, kept in the table for contrast
+    config = tmp_path / "bad.yaml"
+    config.write_text(SMALL.replace("mission: {duration_s: 3600, mtbf_s: 1200}", patch))
+    out = tmp_path / "out"
+    code = main(["run", str(config), "--out", str(out), "--quiet", "--no-report"])
+    err = capsys.readouterr().err
+    assert code == 2 and field in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_sortie_metrics_need_a_mission(tmp_path, capsys):
+    config = tmp_path / "plain.yaml"
+    config.write_text(SMALL.replace("mission: {duration_s: 3600, mtbf_s: 1200}",
+                                    "failures: {model: k_of_n, k: 1}")
+                      + 'expect:\n  - {metric: "survival_at:60", op: ">=", value: 0.5}\n')
+    assert main(["check", str(config)]) == 2
+    assert "mission" in capsys.readouterr().err
+
+
+def test_scenario_then_gives_every_event_and_the_final_state(capsys):
+    assert main(["scenario", str(UH), "--fail", "17", "--then", "300:18", "--then", "900:40,41",
+                 "--phase", "0.3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    events = doc["events"]
+    assert [e["time"] for e in events] == [0, 300, 900]
+    assert [e["new_failures"] for e in events] == [[17], [18], [40, 41]]
+    assert events[-1]["failed"] == [17, 18, 40, 41]
+    for e in events:
+        for m in e["moves"]:
+            assert m["path"] is None or m["path"]["transit_time"] > 0
+        assert e["recovery_time"] >= 0
+    assert doc["final"]["uavs"] == events[-1]["uavs"]
+    # The first event is the plain scenario, paths included.
+    assert main(["scenario", str(UH), "--fail", "17", "--phase", "0.3", "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert {k: events[0][k] for k in plain} == plain
+
+
+@pytest.mark.parametrize("then, words", [
+    (["300:18", "200:19"], "times must increase"),
+    (["0:18"], "times must increase"),
+    (["300:17"], "already failed"),
+    (["300:18", "400:18"], "already failed"),
+    (["300:999"], "out of range"),
+    (["soon:18"], "TIME:IDS"),
+    (["300:x"], "not a UAV id"),
+])
+def test_bad_then_exits_2(then, words):
+    args = ["scenario", UH, "--fail", "17"]
+    for t in then:
+        args += ["--then", t]
+    result = mcres(*args)
+    assert result.returncode == 2 and "--then" in result.stderr and words in result.stderr
+    assert "Traceback" not in result.stderr and not result.stdout
