@@ -10,6 +10,8 @@ The Python API, for notebooks::
     result.frame()                                 # pandas: one row per point
     mcres.scenario(model, failed=[3, 17, 42]).moves        # one scenario through the rules
     mcres.check(config).outcome                    # the config's expect: list, judged
+    mcres.run_events(model, [(0, [17]), (300, [18])])  # failures over time (SPEC 8)
+    mcres.run_mission(mcres.Model(mcres.load_config("configs/uh_sortie.yaml")))  # sorties
     mcres.write_report("reports/uh")               # report.html and report.pdf of a run folder
 
 The pipeline, one package per step: :mod:`mcres.config` -> :mod:`mcres.geometry` (packing,
@@ -43,6 +45,9 @@ _API = {
     "check": "mcres.outputs.gate",
     "write_report": "mcres.outputs.report.build",
     "write_run": "mcres.outputs.runs",
+    "run_events": "mcres.sim.events",
+    "run_mission": "mcres.sim.mission",
+    "mission_summary": "mcres.sim.mission",
 }
 
 __all__ = sorted(_API)

@@ -166,6 +166,14 @@ def cmd_run(args) -> int:
         checkpoint.unlink(missing_ok=True)  # the run is complete: nothing to resume
     if not args.quiet:
         _print_table(result)
+        mission = result.mission
+        if mission is not None:
+            loss = mission["loss_time"]
+            print(f"\nsorties: {mission['trials']:,} of {mission['duration_s']:g} s, "
+                  f"{mission['failures_mean']:.1f} failures each; full coverage kept to the "
+                  f"end in {1 - loss['lost_fraction']:.4f}; loss time p05 {loss['p05']:g} s; "
+                  f"coverage {mission['coverage_mean']['mean']:.4f}, QoC "
+                  f"{mission['qoc_mean']['mean']:.4f} (time averages)")
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
               f"{result.provenance['wall_s']:.1f} s; results in {out}/")
         print("time: " + ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds

@@ -102,13 +102,13 @@ def test_engine_sortie_matches_reference_sortie(uh_model):
     import jax.numpy as jnp
     import numpy as np
 
-    from mcres.engine.mission import sortie
+    from mcres.engine.mission import sorties
     from mcres.reference.mission import sortie as reference_sortie
 
     packing, tables = uh_model.packing, uh_model.tables
     n, duration = packing.n_leaves, 3600.0
     grid = np.linspace(0.0, duration, 13, dtype=np.float32)
-    run = jax.jit(jax.vmap(sortie, in_axes=(None, 0, None, None)))
+    run = jax.jit(sorties)
     rng = np.random.default_rng(16)
     # Whole seconds (exact in float32), a tenth of them within the sortie, some equal.
     life = rng.integers(1, int(duration * 10), size=(24, n)).astype(np.float32)
@@ -160,3 +160,11 @@ def test_failures_per_sortie_match_their_expectation(uh_model):
     assert abs(count.mean() - expected) < 4.9 * sd
     assert abs(count.var(ddof=1) / (n * p * (1 - p)) - 1) < 0.25  # binomial spread, not more
     assert (np.asarray(out.n_events) == count).all()  # continuous times: no two coincide
+    # Trial t is fold_in(key, t) whatever the chunk and batch: a smaller call, other batches,
+    # gives the same sorties.
+    part = run_sorties(uh_model.tables, build_failure_tables(uh_model.packing), params[0],
+                       jax.random.key(3), jnp.arange(40, 56, dtype=jnp.int32),
+                       jnp.float32(duration), jnp.float32(mtbf), jnp.zeros(1, jnp.float32),
+                       fail=fail, batch=4)
+    for got, whole in zip(jax.device_get(part), jax.device_get(out)):
+        assert (np.asarray(got) == np.asarray(whole)[40:56]).all()

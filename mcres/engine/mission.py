@@ -4,10 +4,10 @@ One trial is one sortie. UAV ``u`` fails at its exponential lifetime (mean ``mtb
 the trial's own stream ``fold_in(fold_in(key, t), LIFETIME_SALT)``) if that is within the
 sortie, and at ``t = 0`` if the config's ``failures:`` batch takes it (drawn from
 ``fold_in(key, t)`` as in a plain run). The events are a ``lax.while_loop`` over the
-trial's failures in time order, at most one step per UAV (the fixed bound), vmapped over
-trials: a finished trial's steps are masked out. Each step takes every failure at the
+trial's failures in time order, at most one step per UAV (the fixed bound), over a batch
+of trials: a finished trial's steps are masked out. Each step takes every failure at the
 earliest pending time (simultaneous failures are one event) and runs the rules on the
-planned state (:func:`mcres.engine.state.advance`).
+planned state (:func:`mcres.engine.state.advance_batch`).
 
 Time integrals are kept as losses (uncovered weight, lost quality): a sortie that keeps its
 coverage then integrates exactly to zero in float32, where the covered weight times
@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from .failures import FailureTables
 from .rules import _start
-from .state import advance
+from .state import advance_batch
 from .tables import Tables
 
 #: Salt of the lifetimes' stream inside a trial's key (the t = 0 batch uses the key itself).
@@ -57,59 +57,79 @@ def failure_times(key: jax.Array, batch: jax.Array, duration: jax.Array,
     return jnp.where(batch, 0.0, jnp.where(life <= duration, life, jnp.inf))
 
 
-def sortie(tables: Tables, times: jax.Array, duration: jax.Array,
-           grid: jax.Array) -> Sortie:
-    """One sortie whose UAVs fail at ``times`` (s, +inf: never); ``grid`` (G,) the times at
-    which coverage and quality are sampled."""
+class _Carry(NamedTuple):
+    """One sortie's state between events (batched: a leading trial axis on every field)."""
+
+    grids: list
+    known: jax.Array  # (n,) failures known so far
+    t: jax.Array  # the last event's time
+    cov: jax.Array  # its covered weight (int32)
+    qual: jax.Array
+    cov_s: jax.Array  # integrals of the uncovered and the lost quality weight, weight x s
+    qual_s: jax.Array
+    lost: jax.Array
+    loss_time: jax.Array
+    cov_at: jax.Array
+    qual_at: jax.Array
+    events: jax.Array
+    moves: jax.Array
+
+
+def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Array) -> Sortie:
+    """A batch of sorties whose UAVs fail at ``times`` (B, n) (s, +inf: never); ``grid``
+    (G,) the times at which coverage and quality are sampled.
+
+    The event loop is one loop for the batch, as long as its busiest sortie, and a finished
+    sortie's steps are masked out. Its rules run a level at a time for the whole batch,
+    skipping the levels no sortie of the batch needs (:func:`advance_batch`): most events
+    are one promotion at level 2.
+    """
     n, total = tables.n, tables.total_weight
     top = total * 2 ** (tables.levels - 1)  # quality weight of the fresh fleet
     f32 = jnp.float32
+    size = times.shape[0]
 
-    class Carry(NamedTuple):
-        grids: list
-        known: jax.Array
-        t: jax.Array  # the last event's time
-        cov: jax.Array  # its covered weight (int32)
-        qual: jax.Array
-        cov_s: jax.Array  # integrals of the uncovered and the lost quality weight, weight x s
-        qual_s: jax.Array
-        lost: jax.Array
-        loss_time: jax.Array
-        cov_at: jax.Array
-        qual_at: jax.Array
-        events: jax.Array
-        moves: jax.Array
+    def pending(c: _Carry) -> jax.Array:
+        return (~c.known & (times <= duration)).any(axis=1)
 
-    def pending(c: Carry) -> jax.Array:
-        return (~c.known & (times <= duration)).any()
-
-    def event(c: Carry) -> Carry:
-        now = jnp.where(c.known, jnp.inf, times).min()
-        known = c.known | (times == now)
-        grids, out = advance(tables, c.grids, known)
+    def record(c: _Carry, now, grids, out) -> _Carry:
+        """One sortie's state after its event at ``now`` (per trial, vmapped)."""
         span = (now - c.t).astype(f32)
-        fresh_loss = ~out.success & ~c.lost
         later = grid >= now
-        return Carry(
-            grids=grids, known=known, t=now, cov=out.covered_weight, qual=out.quality_weight,
+        return _Carry(
+            grids=grids, known=c.known, t=now, cov=out.covered_weight, qual=out.quality_weight,
             cov_s=c.cov_s + (total - c.cov).astype(f32) * span,
             qual_s=c.qual_s + (top - c.qual).astype(f32) * span,
-            lost=c.lost | ~out.success, loss_time=jnp.where(fresh_loss, now, c.loss_time),
+            lost=c.lost | ~out.success,
+            loss_time=jnp.where(~out.success & ~c.lost, now, c.loss_time),
             cov_at=jnp.where(later, out.covered_weight, c.cov_at),
             qual_at=jnp.where(later, out.quality_weight, c.qual_at),
             events=c.events + 1, moves=c.moves + out.moves)
 
-    start = Carry(
-        grids=_start(tables, jnp.zeros(n, bool)), known=jnp.zeros(n, bool), t=f32(0),
-        cov=jnp.int32(total), qual=jnp.int32(top), cov_s=f32(0), qual_s=f32(0),
-        lost=jnp.bool_(False), loss_time=jnp.asarray(duration, f32),
-        cov_at=jnp.full(grid.shape, total, jnp.int32), qual_at=jnp.full(grid.shape, top, jnp.int32),
-        events=jnp.int32(0), moves=jnp.zeros(3, jnp.int32))
+    def event(c: _Carry) -> _Carry:
+        go = pending(c)
+        now = jnp.where(c.known, jnp.inf, times).min(axis=1)
+        known = c.known | ((times == now[:, None]) & go[:, None])
+        grids, out = advance_batch(tables, c.grids, known)
+        new = jax.vmap(record)(c._replace(known=known), now, grids, out)
+        pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        return jax.tree.map(pick, new, c)
+
+    def fresh(_):
+        return _Carry(
+            grids=_start(tables, jnp.zeros(n, bool)), known=jnp.zeros(n, bool), t=f32(0),
+            cov=jnp.int32(total), qual=jnp.int32(top), cov_s=f32(0), qual_s=f32(0),
+            lost=jnp.bool_(False), loss_time=jnp.asarray(duration, f32),
+            cov_at=jnp.full(grid.shape, total, jnp.int32),
+            qual_at=jnp.full(grid.shape, top, jnp.int32),
+            events=jnp.int32(0), moves=jnp.zeros(3, jnp.int32))
+
+    start = jax.vmap(fresh)(jnp.arange(size))
     # At most one event per UAV: the loop's fixed bound, which `pending` reaches first.
-    end = jax.lax.while_loop(lambda c: pending(c) & (c.events < n), event, start)
+    end = jax.lax.while_loop(lambda c: pending(c).any() & (c.events.max() < n), event, start)
     tail = (duration - end.t).astype(f32)
     return Sortie(
-        n_failures=(times <= duration).sum(dtype=jnp.int32), n_events=end.events,
+        n_failures=(times <= duration).sum(axis=1, dtype=jnp.int32), n_events=end.events,
         lost=end.lost, loss_time=end.loss_time,
         coverage_s=(end.cov_s + (total - end.cov).astype(f32) * tail) / total,
         qoc_s=(end.qual_s + (top - end.qual).astype(f32) * tail) / top,
@@ -119,7 +139,7 @@ def sortie(tables: Tables, times: jax.Array, duration: jax.Array,
 @partial(jax.jit, static_argnames=("fail", "batch"))
 def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
                 index: jax.Array, duration: jax.Array, mtbf: jax.Array, grid: jax.Array, *,
-                fail: Callable, batch: int = 32) -> Sortie:
+                fail: Callable, batch: int = 512) -> Sortie:
     """The sorties of trials ``index`` (one chunk), in batches of ``batch`` trials: a batch's
     event loop runs only as long as its own busiest sortie."""
     keys = jax.vmap(partial(jax.random.fold_in, key))(index)
@@ -131,7 +151,7 @@ def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.A
         step //= 2
 
     def one_batch(times):
-        return jax.vmap(sortie, in_axes=(None, 0, None, None))(tables, times, duration, grid)
+        return sorties(tables, times, duration, grid)
 
     out = jax.lax.map(one_batch, times.reshape((size // step, step) + times.shape[1:]))
     return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)

@@ -13,13 +13,15 @@ lender's block may be covered by UAVs above it. The fresh fleet's path
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..geometry.packing import Packing
 from .quadtree import _choose, _cover_minima, _fold, _spread
-from .rules import Outcome, Trace, _finish, _level, _recover
+from .rules import Outcome, Trace, _finish, _leaf_levels, _level, _recover
 from .tables import Tables, quad_order
 
 
@@ -76,15 +78,34 @@ def recover_state(tables: Tables, occupant: list, failed: jax.Array,
     return _recover(tables, failed, trace, grids, _promote_planned)
 
 
-def advance(tables: Tables, occupant: list, failed: jax.Array) -> tuple[list, Outcome]:
-    """:func:`recover_state` untraced, with the whole new state: the grids of every level
-    (level 1 included) and the outcome (moves: this call's)."""
-    grids = remove_failed(tables, list(occupant), failed)
-    moves = jnp.zeros(3, jnp.int32)
-    for level in range(2, tables.levels + 1):
-        grids, counts = _level(tables, grids, level, False, _promote_planned)
-        moves = moves + jnp.stack(counts).astype(jnp.int32)
-    return grids, _finish(tables, failed, grids, moves)
+def advance_batch(tables: Tables, occupant: list, failed: jax.Array) -> tuple[list, Outcome]:
+    """:func:`recover_state` untraced over a batch (grids and ``failed`` with a leading trial
+    axis), returning the whole new state (level 1 included) and the outcomes.
+
+    A level runs only while a deployed leaf of some trial of the batch is uncovered: the
+    rules move UAVs only onto uncovered cells, so once every leaf is covered the levels
+    above have nothing to do (as in :func:`mcres.engine.rules.recover_batch`).
+    """
+    L = tables.levels
+    remove = jax.vmap(functools.partial(remove_failed, tables))
+    leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
+    uncovered = lambda grids: (tables.exists[0] & (leaf_levels(grids) == 0)).any()  # noqa: E731
+
+    def from_level(level: int, grids: list, moves: jax.Array):
+        if level > L:
+            return grids, moves
+
+        def run(args):
+            grids, moves = args
+            grids, counts = jax.vmap(
+                lambda g: _level(tables, g, level, False, _promote_planned))(grids)
+            return from_level(level + 1, grids, moves + jnp.stack(counts, axis=-1))
+
+        return jax.lax.cond(uncovered(grids), run, lambda args: args, (grids, moves))
+
+    grids = remove(list(occupant), failed)
+    grids, moves = from_level(2, grids, jnp.zeros((failed.shape[0], 3), jnp.int32))
+    return grids, jax.vmap(functools.partial(_finish, tables))(failed, grids, moves)
 
 
 def state_grids(packing: Packing, tables: Tables, level, cell) -> list[np.ndarray]:

@@ -124,12 +124,34 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "devices": len(devices) if devices else 1,
         "cpus": os.cpu_count(),
     }
+    if config.mission is not None:
+        line.update(mission_bench(model, min(trials, MISSION_BENCH_TRIALS), repeats))
     if dubins_pairs:
         seconds = dubins_seconds(dubins_pairs)
         line["dubins_pairs"] = dubins_pairs
         line["dubins_s"] = round(seconds, 4)
         line["dubins_pairs_per_s"] = round(dubins_pairs / seconds)
     return {"line": line, "scaling": rows}
+
+
+#: Sorties timed by ``mcres bench`` on a ``mission:`` config (fewer than trials: each sortie
+#: runs the rules once per failure).
+MISSION_BENCH_TRIALS = 8192
+
+
+def mission_bench(model: Model, trials: int, repeats: int) -> dict:
+    """Sortie trials per second (SPEC 8): median of ``repeats`` runs of ``trials`` sorties
+    after a compiling pass, with the events per sortie that set the cost."""
+    from .mission import run_mission
+
+    seed = model.config.run.seed
+    t0 = time.perf_counter()
+    first = run_mission(model, trials, seed)
+    compile_s = time.perf_counter() - t0
+    seconds = _median_seconds(lambda: run_mission(model, trials, seed), repeats)
+    return {"mission_trials_per_s": round(trials / seconds, 1), "mission_trials": trials,
+            "mission_events_mean": round(first.events / first.trials, 2),
+            "mission_first_pass_s": round(compile_s, 3), "mission_transits": "instantaneous"}
 
 
 def main_job_seconds(config_path: Path, trials: int) -> dict:
