@@ -11,6 +11,9 @@ from pathlib import Path
 import pytest
 
 from mcres.cli import main
+from mcres.config import parse_config
+from mcres.sim.mission import mission_summary, run_mission
+from mcres.sim.model import Model
 
 ROOT = Path(__file__).resolve().parent.parent
 UH = ROOT / "configs" / "uh.yaml"
@@ -25,6 +28,11 @@ run: {trials: 64}
 """
 
 
+def weights(model):
+    total = model.tables.total_weight
+    return total, total * 2 ** (model.tables.levels - 1)
+
+
 def mcres(*args):
     return subprocess.run([sys.executable, "-m", "mcres.cli", *map(str, args)],
                           capture_output=True, text=True)
@@ -34,8 +42,15 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     config = tmp_path / "small.yaml"
     config.write_text(SMALL)
     out = tmp_path / "out"
-    assert main(["run", str(config), "--out", str(out), "--quiet"]) == 0
+    # The command line gives JAX a device per core and splits each chunk over them.
+    result = mcres("run", config, "--out", out, "--quiet")
+    assert result.returncode == 0, result.stderr
     m = json.loads((out / "summary.json").read_text())["mission"]
+    model = Model(parse_config(SMALL))
+    here = mission_summary(model.config, run_mission(model), *weights(model))
+    # ... and the same sorties in this process, on one device, give the same block.
+    assert {k: v for k, v in m.items() if k != "trials_per_s"} == json.loads(json.dumps(
+        {k: v for k, v in here.items() if k != "trials_per_s"}))
     assert m["trials"] == 64 and m["duration_s"] == 3600 and m["mtbf_s"] == 1200
     s = m["survival"]
     assert s["time_s"][0] == 0 and s["time_s"][-1] == 3600

@@ -123,19 +123,29 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     ftables = build_failure_tables(model.packing)
     totals = MissionTotals(mission.duration_s, n, tuple(at))
     top = tables.total_weight * 2 ** (tables.levels - 1)
-    key = jax.random.key(seed)
     size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))
-    duration, mtbf = jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s)
-    grid = jnp.asarray(totals.grid)
+    # Each local device (one per core on CPU) runs its own slice of a chunk: one program per
+    # device, dispatched before any is waited for. A slice's trials keep their indices, so
+    # the device count changes no result.
+    devices = jax.local_devices()
+    parts = math.gcd(size, len(devices))
+    args = [jax.device_put((tables, ftables, params[0], jax.random.key(seed),
+                            jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
+                            jnp.asarray(totals.grid)), d) for d in devices[:parts]]
     t0 = time.perf_counter()
     for start in range(0, trials, size):
-        index = jnp.arange(start, start + size, dtype=jnp.int32)
-        out = run_sorties(tables, ftables, params[0], key, index, duration, mtbf, grid, fail=fail)
-        rows = jax.device_get(out._asdict())
+        outs = []
+        for k, (tab, ft, par, key, duration, mtbf, grid) in enumerate(args):
+            first = start + k * size // parts
+            index = jax.device_put(np.arange(first, first + size // parts, dtype=np.int32),
+                                   devices[k])
+            outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fail=fail))
+        rows = {name: np.concatenate([np.asarray(part) for part in parts_])
+                for name, parts_ in zip(outs[0]._fields, zip(*jax.device_get(outs)))}
         if "compile" not in totals.timings:
             totals.timings["compile"] = round(time.perf_counter() - t0, 3)
         valid = min(size, trials - start)
-        totals.add({k: np.asarray(v)[:valid] for k, v in rows.items()}, tables.total_weight, top)
+        totals.add({k: v[:valid] for k, v in rows.items()}, tables.total_weight, top)
         if progress is not None:
             progress(valid)
     totals.wall_s = time.perf_counter() - t0
