@@ -168,3 +168,28 @@ def test_failures_per_sortie_match_their_expectation(uh_model):
                        fail=fail, batch=4)
     for got, whole in zip(jax.device_get(part), jax.device_get(out)):
         assert (np.asarray(got) == np.asarray(whole)[40:56]).all()
+
+
+def test_a_mover_still_in_flight_breaks_off_where_it_joins(uh_model):
+    import math
+
+    from mcres.sim.events import run_events
+
+    # Events a second apart: a UAV sent again before it has joined finishes its flight and
+    # breaks off from its join-in pose (SPEC 8), up to the phase grid's quantisation of the
+    # destination's reference (half a grid step on the circle, see transits/sortie.py).
+    motion = uh_model.motion
+    step = math.pi / motion.phase_grid
+    batches = [(1.0 * k, ids) for k, (_, ids) in enumerate(random_batches(uh_model.packing, 9, 8))]
+    last, checked = {}, 0
+    for (t, _), event in zip(batches, run_events(uh_model, batches, 0.0, flights=True)):
+        for f in event.flights.flights:
+            if f.uav in last and last[f.uav][0] + last[f.uav][1].arrival > t:
+                joined = last[f.uav][1].join_in
+                radius = motion.radius[last[f.uav][1].level - 1]
+                assert math.dist(joined[:3], f.break_off[:3]) <= radius * step + 1e-3
+                turn = (f.break_off[3] - joined[3] + math.pi) % (2 * math.pi) - math.pi
+                assert abs(turn) <= step + 1e-4
+                checked += 1
+            last[f.uav] = (t, f)
+    assert checked >= 2
