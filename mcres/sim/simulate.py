@@ -73,6 +73,9 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     if jax.process_count() > 1:
         if checkpoint is not None or resume:
             raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
+        if config.mission is not None:
+            raise ConfigError("mission", "sorties run in one process (with every local "
+                                         "device), not under jax.distributed yet")
         start = time.perf_counter()
         points = run_distributed(config, model, simulator)
         wall = time.perf_counter() - start
