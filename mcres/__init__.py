@@ -12,6 +12,8 @@ The Python API, for notebooks::
     mcres.check(config).outcome                    # the config's expect: list, judged
     mcres.compare(mcres.policy_variants(config, ["lending=false"]))  # paired, same trials
     mcres.guarantee(model, max_k=2)["exact"]       # every failure set of size 1 and 2
+    mcres.run_events(model, [(0, [17]), (300, [18])])  # failures over time (SPEC 8)
+    mcres.run_mission(mcres.Model(mcres.load_config("configs/uh_sortie.yaml")))  # sorties
     mcres.write_report("reports/uh")               # report.html and report.pdf of a run folder
     mcres.write_export(model, "qgc", "missions/")  # missions per UAV (an area on the map)
 
@@ -51,6 +53,9 @@ _API = {
     "write_report": "mcres.outputs.report.build",
     "write_run": "mcres.outputs.runs",
     "write_export": "mcres.export.folder",
+    "run_events": "mcres.sim.events",
+    "run_mission": "mcres.sim.mission",
+    "mission_summary": "mcres.sim.mission",
 }
 
 __all__ = sorted(_API)

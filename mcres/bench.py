@@ -24,6 +24,10 @@ def print_result(result: dict, paths: list) -> None:
     if "enumeration_sets_per_s" in line:
         print(f"guarantee enumeration: {line['enumeration_sets_per_s']:,.0f} sets/s over all "
               f"{line['enumeration_sets']:,} sets of size {line['enumeration_k']}")
+    if "mission_trials_per_s" in line:
+        print(f"sorties: {line['mission_trials_per_s']:,.0f} trials/s (median of "
+              f"{line['repeats']} x {line['mission_trials']:,} sorties, "
+              f"{line['mission_events_mean']:.1f} events each, transits instantaneous)")
     if "dubins_s" in line:
         print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
     for run in ("cold", "warm"):

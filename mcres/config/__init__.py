@@ -12,6 +12,7 @@ from .schema import (
                      Expectation,
                      Fraction,
                      KOfN,
+                     Mission,
                      Origin,
                      Packing,
                      Policy,
@@ -23,8 +24,8 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Origin", "Packing", "Policy", "Ring", "Run", "Sweep", "Transitions", "Vehicle",
-           "load_config",
+           "KOfN", "Mission", "Origin", "Packing", "Policy", "Ring", "Run", "Sweep", "Transitions",
+           "Vehicle", "load_config",
            "parse_config"]
 
 

@@ -7,6 +7,7 @@ one function there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -25,6 +26,8 @@ class MetricName:
     timed: bool = False  # needs transit times (SPEC 6)
     exact: bool = False  # judged over every failure set, not a sample (SPEC 10)
     per_size: bool = False  # spelt ``name@<k>``: failure sets of size k
+    mission: bool = False  # judged over sorties (SPEC 8): needs a mission: block
+    seconds: bool = False  # spelt ``name:<seconds>`` (a time into the sortie)
 
 
 #: Every metric an expectation can name.
@@ -43,17 +46,41 @@ METRICS: dict[str, MetricName] = {
     "min_defeating_set": MetricName("size of the smallest failure set that defeats recovery: "
                                     "proved from below by enumeration, found from above by "
                                     "search (SPEC 10)", exact=True),
+    "survival_at": MetricName("share of sorties whose plan still gives full coverage at "
+                              "<seconds> into the sortie (SPEC 8)", mission=True, seconds=True),
+    "mission_coverage_mean": MetricName("mean over sorties of the time-averaged coverage",
+                                        mission=True),
+    "loss_time_p05": MetricName("5th percentile of the time of the first loss of full "
+                                "coverage (censored at the sortie's end), seconds", mission=True),
 }
 
 
-def parse_metric(name: str, levels: int) -> tuple[str, int | None]:
-    """The metric and level an expectation names; ConfigError (field ``metric``) if unknown."""
+def _known() -> str:
+    return ", ".join(f"{k}.<level>" if m.per_level else f"{k}@<k>" if m.per_size
+                     else f"{k}:<seconds>" if m.seconds else k for k, m in METRICS.items())
+
+
+def parse_metric(name: str, levels: int) -> tuple[str, int | float | None]:
+    """The metric and level (``name.<level>``), failure-set size (``name@<k>``) or seconds
+    (``name:<seconds>``) an expectation names; ConfigError (field ``metric``) if unknown."""
+    base, colon, seconds = name.partition(":")
+    if colon:
+        if not METRICS.get(base, MetricName("")).seconds:
+            raise ConfigError("metric", f"{base} takes no ':<seconds>', got {name!r}")
+        try:
+            value = float(seconds)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value) or value < 0:
+            raise ConfigError("metric", f"{base} needs a time in seconds >= 0, as in "
+                                        f"{base}:3600; got {name!r}")
+        return base, value
     base, dot, suffix = name.partition("@" if "@" in name else ".")
     metric = METRICS.get(base)
-    known = ", ".join(f"{k}.<level>" if m.per_level else f"{k}@<k>" if m.per_size else k
-                      for k, m in METRICS.items())
     if metric is None:
-        raise ConfigError("metric", f"unknown metric {name!r} (known: {known})")
+        raise ConfigError("metric", f"unknown metric {name!r} (known: {_known()})")
+    if metric.seconds:
+        raise ConfigError("metric", f"{base} needs a time, as in {base}:3600; got {name!r}")
     if metric.per_size:
         if dot != "@" or not suffix.isdigit() or int(suffix) < 1:
             raise ConfigError("metric", f"{base} needs a failure-set size k >= 1, as in "
@@ -115,13 +142,23 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
         except ConfigError as err:
             problems.append((k, "metric", err.problem))
         else:
-            if METRICS[base].exact and e.at is not None:
+            metric = METRICS[base]
+            if metric.exact and e.at is not None:
                 problems.append((k, "at", f"{e.metric} is a statement about every failure "
                                           "set, not a sweep point: drop at"))
                 continue
-            if METRICS[base].timed and not config.timed:
+            if metric.timed and not config.timed:
                 problems.append((k, "metric", f"{e.metric} needs transit times "
                                  "(transitions.enabled: true and packing.levels >= 2)"))
+            if metric.mission and config.mission is None:
+                problems.append((k, "metric", f"{e.metric} is judged over sorties: the config "
+                                 "needs a mission: block (SPEC 8)"))
+            elif metric.seconds and parse_metric(e.metric, 1)[1] > config.mission.duration_s:
+                problems.append((k, "metric", f"{e.metric} asks past the sortie's end "
+                                 f"(mission.duration_s = {config.mission.duration_s:g})"))
+            elif metric.mission and e.at is not None:
+                problems.append((k, "at", f"{e.metric} is judged over the sorties, which "
+                                 "have no sweep point"))
         try:
             point_index(config, e.at)
         except ConfigError as err:

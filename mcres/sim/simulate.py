@@ -33,6 +33,7 @@ class RunResult:
     provenance: dict
     point_models: list[Model] | None = None
     design: list[dict] | None = None
+    mission: dict | None = None  # the sorties' block (SPEC 8), with a `mission:` config
 
     def summary(self) -> dict:
         models = self.point_models or [self.model] * len(self.points)
@@ -40,7 +41,10 @@ class RunResult:
                   for p, m in zip(self.points, models)]
         for point, design in zip(points, self.design or []):
             point["design"] = design
-        return {"points": points, "provenance": self.provenance}
+        out = {"points": points, "provenance": self.provenance}
+        if self.mission is not None:
+            out["mission"] = self.mission
+        return out
 
     def frame(self) -> pd.DataFrame:
         """A row per point, nested estimates flattened to dotted column names."""
@@ -83,6 +87,9 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     if jax.process_count() > 1:
         if checkpoint is not None or resume:
             raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
+        if config.mission is not None:
+            raise ConfigError("mission", "sorties run in one process (with every local "
+                                         "device), not under jax.distributed yet")
         start = time.perf_counter()
         points = run_distributed(config, model, simulator)
         wall = time.perf_counter() - start
@@ -123,7 +130,18 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         simulator.save_tables(cache)
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
-    return RunResult(config, model, points, provenance)
+    return RunResult(config, model, points, provenance, mission=_mission(model))
+
+
+def _mission(model: Model) -> dict | None:
+    """The sorties of a ``mission:`` config (SPEC 8), summarised; None without one."""
+    if model.config.mission is None:
+        return None
+    from .mission import mission_summary, run_mission
+
+    tables = model.tables
+    return mission_summary(model.config, run_mission(model), tables.total_weight,
+                           tables.total_weight * 2 ** (tables.levels - 1))
 
 
 def _simulate_design(config: Config, progress: bool, devices: list | None,
@@ -161,7 +179,8 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
                             "models": len(plan.groups)}
     return RunResult(config, plan.points[0].model, points, provenance,
                      point_models=[d.model for d in plan.points],
-                     design=[d.fields() for d in plan.points])
+                     design=[d.fields() for d in plan.points],
+                     mission=_mission(plan.points[0].model))
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
