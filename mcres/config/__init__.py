@@ -3,6 +3,7 @@ share."""
 
 from .errors import ConfigError
 from .loading import load_config, parse_config
+from .places import Origin, Ring
 from .schema import (
                      IID,
                      Area,
@@ -13,10 +14,8 @@ from .schema import (
                      Fraction,
                      KOfN,
                      Mission,
-                     Origin,
                      Packing,
                      Policy,
-                     Ring,
                      Run,
                      Sweep,
                      Transitions,

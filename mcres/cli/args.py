@@ -1,0 +1,150 @@
+"""What every command shares: argument types, and getting JAX ready only once the
+arguments and the config are checked."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+
+from ..config import ConfigError
+
+#: When this process began running mcres (for the start-up time the main job reports).
+_STARTED = time.perf_counter()
+
+
+def _ids(text: str, field: str) -> list[int]:
+    ids = []
+    for token in (t.strip() for t in text.split(",")):
+        if not token:
+            continue
+        try:
+            ids.append(int(token))
+        except ValueError:
+            raise ConfigError(field, f"{token!r} is not a UAV id (a whole number)") from None
+    return ids
+
+
+def _whole(low: int, high: int | None = None):
+    """An argparse type: a whole number in ``low..high``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < low or (high is not None and value > high):
+            bound = f"in {low}..{high}" if high is not None else f"at least {low}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+_positive = _whole(1)
+
+
+_seed = _whole(0, 2**32 - 1)
+
+
+def _phase(text: str) -> float:
+    """An argparse type: a finite angle in radians."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (radians)") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
+
+def _start_processes(args) -> bool:
+    """Join a multi-process run when asked to; True if this process writes the results."""
+    given = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
+    if not any(given):
+        return True
+    if not all(given):
+        raise ConfigError("--coordinator", "needs --num-processes and --process-id as well")
+    if not 0 <= args.process_id < args.num_processes:
+        raise ConfigError("--process-id", f"must be in 0..{args.num_processes - 1}")
+    import jax
+
+    if jax.config.jax_platforms in (None, "", "cpu"):
+        # CPU processes exchange their totals through gloo collectives.
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    return args.process_id == 0
+
+
+def _use_every_core() -> None:
+    """Give JAX one CPU device per core, unless the user chose a count or a platform.
+
+    XLA runs these small fused loops on one thread; separate devices, each with a shard of
+    the trials, put every core to work. Results do not depend on the device count.
+    """
+    if "JAX_NUM_CPU_DEVICES" in os.environ or os.environ.get("JAX_PLATFORMS", "cpu") != "cpu":
+        return
+    if "device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
+    import jax
+
+    try:
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    except RuntimeError:  # JAX already started in this process (tests, notebooks): keep it
+        pass
+
+
+def _prepare_jax(args, every_core: bool = False) -> Path | None:
+    """Once the config is known to be good: JAX's CPU devices (``every_core``) and the caches
+    in the user's cache folder (:mod:`mcres.util.cache`) unless ``--no-cache``; returns that
+    folder, or None."""
+    if every_core:
+        _use_every_core()
+    if args.no_cache:
+        return None
+    from ..util.cache import cache_dir, enable_compilation_cache
+
+    folder = cache_dir()
+    enable_compilation_cache(folder)
+    return folder
+
+
+def _devices(text: str | None):
+    """``--devices N|all``: the local JAX devices to shard trials over.
+
+    By default every local CPU device (see :func:`_use_every_core`); on an accelerator, the
+    default device alone unless asked.
+    """
+    import jax
+
+    local = jax.local_devices()
+    if text is None:
+        return local if jax.default_backend() == "cpu" and len(local) > 1 else None
+    if text == "all":
+        return local
+    try:
+        count = int(text)
+    except ValueError:
+        raise ConfigError("--devices", f"expected a number or 'all', got {text!r}") from None
+    if not 1 <= count <= len(local):
+        raise ConfigError("--devices", f"asked for {count}; this process has {len(local)} device(s)")
+    return local[:count]
+
+
+def _cache_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write the cache of compiled programs and arrival "
+                        "tables (default: $MCRES_CACHE_DIR, else ~/.cache/mcres)")
+
+
+def _check_out(out: str | None) -> None:
+    if out and Path(out).exists() and not Path(out).is_dir():
+        raise ConfigError("--out", f"{out} exists and is not a folder")
+
+
+def _enumeration_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--enumeration-k", type=_whole(0), default=0, metavar="K",
+                   help="also time mcres guarantee's enumeration of every set of size K, in "
+                        "sets per second (0: skip)")
