@@ -302,6 +302,15 @@ class Config(_Model):
         return self
 
     @model_validator(mode="after")
+    def _sorties_lend(self) -> "Config":
+        # The event loop of sorties (engine/state.py) always runs step B; say so rather than
+        # run an ablation the config did not get.
+        if self.mission is not None and not self.policy.lending:
+            raise _located(ConfigError("policy.lending", "false is not implemented for "
+                                       "sorties (mission:) yet; drop it or the mission block"), "")
+        return self
+
+    @model_validator(mode="after")
     def _expectations_fit(self) -> "Config":
         if not self.expect:
             return self
