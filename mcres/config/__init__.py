@@ -7,6 +7,7 @@ from .schema import (
                      Area,
                      Base,
                      Cluster,
+                     Comms,
                      Config,
                      Expectation,
                      Fraction,
@@ -21,7 +22,7 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Mission", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
+           "Comms", "KOfN", "Mission", "Packing", "Ring", "Run", "Sweep", "Transitions", "Vehicle", "load_config",
            "parse_config"]
 
 

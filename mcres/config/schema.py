@@ -161,6 +161,23 @@ class Mission(_Model):
                           "of one UAV, s")
 
 
+class Comms(_Model):
+    """SPEC 9: failures are learnt over radio links between neighbours, not at once by all."""
+
+    range_m: float = Field(gt=0, allow_inf_nan=False, description="radio range between "
+                           "circle centres (3-D), metres")
+    heartbeat_s: float = Field(gt=0, allow_inf_nan=False, description="heartbeat period, s")
+    timeout_beats: int = Field(gt=0, description="missed heartbeats before a neighbour "
+                               "counts as failed")
+    hop_latency_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="relay delay "
+                                 "per hop, s")
+
+    @property
+    def detection_delay(self) -> float:
+        """``timeout_beats * heartbeat_s``: from a failure to its detection, seconds."""
+        return self.timeout_beats * self.heartbeat_s
+
+
 class Base(_Model):
     """Where the fleet takes off for its initial deployment (ground level, z = 0)."""
 
@@ -198,6 +215,7 @@ class Config(_Model):
     base: Base | None = None  # absent: the area's south-west corner, heading east
     expect: list[Expectation] = []
     mission: Mission | None = None  # SPEC 8; with it `failures:` is an optional t = 0 batch
+    comms: Comms | None = None  # SPEC 9; absent: every failure is known to all at once
 
     @model_validator(mode="before")
     @classmethod

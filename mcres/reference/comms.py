@@ -1,0 +1,113 @@
+"""The plain-Python reference of failure detection and relay over radio links (SPEC 9).
+
+Like the rest of :mod:`mcres.reference` it shares no code with the engine and uses loops,
+lists, dicts and sets; the engine (:mod:`mcres.engine.comms`) is held to it exactly.
+
+Words, as in the SPEC: the **nodes** of an event are the UAVs still alive, at the centres
+of the circles the planned state has them on (x, y and the level's altitude); two are
+**linked** when the 3-D distance between those centres is at most the radio range. The
+links are those of the planned state *before* the event's rules run: that is where the
+fleet is when the news spreads. A failure is **detected** by the alive nodes linked to it;
+with none it is **undetected** and the rules never learn of it. The news spreads hop by hop
+from all of the event's detectors (a breadth-first search); a mover ``h`` hops from the
+nearest detector breaks off at ``t_d + h * hop_latency``. A mover no detector reaches (one
+in another component of the graph, or a UAV that has in truth failed unnoticed) is
+**unreached**: it stays where it was, and so does its place in the planned state.
+
+Distances are compared as squares in float64, ``dx*dx + dy*dy + dz*dz <= range*range``,
+the same operations the engine's host tables do, so a link exactly at the range is decided
+the same way by both.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from .rules import Cell, Fleet, Outcome, outcome, recover
+
+
+@dataclass
+class Heard:
+    """What the radio did at one event."""
+
+    detection_time: float  # t_f + timeout_beats * heartbeat_s
+    detectors: dict[int, list[int]]  # failed UAV -> the alive UAVs linked to it, ascending
+    undetected: list[int]  # failed UAVs nobody is linked to, ascending
+    hops: dict[int, int | None]  # mover -> hops from the nearest detector, None: unreached
+    break_off: dict[int, float | None]  # mover -> when it hears and breaks off, None: never
+    unreached: list[int]  # movers the news never reaches, ascending
+
+
+def node_position(packing, vehicle, level: int, cell: Cell) -> tuple[float, float, float]:
+    """The centre of a UAV's circle, metres: cell centre and the level's altitude."""
+    side = packing.leaf_side * 2.0 ** (level - 1)
+    return (packing.origin + (cell[0] + 0.5) * side, packing.origin + (cell[1] + 0.5) * side,
+            vehicle.base_altitude * 2.0 ** (level - 1))
+
+
+def linked(p, q, range_m: float) -> bool:
+    """Whether two circle centres are within radio range of each other (3-D)."""
+    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+    return dx * dx + dy * dy + dz * dz <= range_m * range_m
+
+
+def hear(packing, vehicle, comms, level: list[int], cell: list, alive: set[int],
+         failed_now: list[int], movers: list[int], failure_time: float = 0.0) -> Heard:
+    """Detection and relay of one event. ``level``/``cell``: the planned state before it (per
+    UAV); ``alive``: the UAVs that have not failed (in truth, noticed or not); ``failed_now``:
+    the failures of this event; ``movers``: the UAVs its rules send."""
+    where = {u: node_position(packing, vehicle, level[u], cell[u]) for u in range(len(level))
+             if u in alive or u in failed_now}
+    t_d = failure_time + comms.timeout_beats * comms.heartbeat_s
+    detectors, undetected = {}, []
+    for f in sorted(failed_now):
+        near = [u for u in sorted(alive) if linked(where[f], where[u], comms.range_m)]
+        if near:
+            detectors[f] = near
+        else:
+            undetected.append(f)
+    # Breadth-first from every detector of the event at once: hops to the nearest one.
+    hops: dict[int, int] = {}
+    queue = deque()
+    for u in sorted({d for near in detectors.values() for d in near}):
+        hops[u] = 0
+        queue.append(u)
+    while queue:
+        u = queue.popleft()
+        for v in sorted(alive):
+            if v not in hops and linked(where[u], where[v], comms.range_m):
+                hops[v] = hops[u] + 1
+                queue.append(v)
+    mover_hops = {m: hops.get(m) for m in sorted(movers)}
+    return Heard(
+        detection_time=t_d, detectors=detectors, undetected=undetected, hops=mover_hops,
+        break_off={m: None if h is None else t_d + h * comms.hop_latency_s
+                   for m, h in mover_hops.items()},
+        unreached=[m for m, h in mover_hops.items() if h is None])
+
+
+def recover_heard(packing, vehicle, comms, failed) -> tuple[Outcome, Heard]:
+    """One batch of failures at ``t = 0`` from the fresh fleet, learnt over the radio.
+
+    The rules run on the detected failures only; the movers the news does not reach stay
+    over their leaves; what is covered is judged on the truth (every failed UAV gone). The
+    outcome's moves are those the rules planned, unreached ones included.
+    """
+    leaves = [tuple(int(v) for v in ij) for ij in packing.cells[0]]
+    n = len(leaves)
+    failed = sorted({int(u) for u in failed})
+    alive = set(range(n)) - set(failed)
+    level0 = [1] * n
+    # Who could detect: computed before the rules, on the fresh fleet's circles.
+    probe = hear(packing, vehicle, comms, level0, leaves, alive, failed, [])
+    planned = recover(packing, sorted(probe.detectors))
+    movers = [u for u in range(n) if planned.level[u] >= 2]
+    heard = hear(packing, vehicle, comms, level0, leaves, alive, failed, movers)
+    fleet = Fleet(packing, failed)
+    for u in alive:
+        if planned.level[u] and heard.hops.get(u, 0) is not None:
+            fleet.level[u], fleet.cell[u] = planned.level[u], planned.cell[u]
+    result = outcome(fleet)
+    result.moves = list(planned.moves)
+    return result, heard
