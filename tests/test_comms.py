@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import random
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import yaml
 
 from mcres.config import Comms
 from mcres.engine.comms import UNREACHED, comms_tables, recover_heard
@@ -104,3 +107,62 @@ def test_reference_hops_by_hand(uh_model):
     assert row[1] in radio.detectors[row[0]] and row[2] not in radio.detectors[row[0]]
     assert radio.hops == {row[1]: 0, row[2]: 1, row[3]: 2}
     assert radio.break_off[row[3]] == 14.5 and radio.unreached == []
+
+
+def _model(config, **comms):
+    from mcres.sim.model import Model
+
+    return Model(config.model_copy(update={"comms": Comms(**comms) if comms else None}))
+
+
+def test_recovery_is_delay_plus_advanced_phase(uh_config):
+    """SPEC 9 (issue item 8): everyone linked, no hop latency. The recovery time counted from
+    the failure is the detection delay plus the plain scenario's with level 1's phase
+    advanced by that delay (the fleet flew on for the delay before breaking off)."""
+    from mcres.sim.scenario import scenarios
+
+    radio = _model(uh_config, range_m=1e5, heartbeat_s=1.5, timeout_beats=3, hop_latency_s=0)
+    plain = _model(uh_config)
+    delay, phi0 = 4.5, 0.3
+    omega = uh_config.vehicle.speed / uh_config.vehicle.min_loiter_radius
+    fail = [3, 17, 42, 60, 61, 62, 63, 100]
+    (heard,) = scenarios(radio, [fail], phi0, flights=True)
+    (base,) = scenarios(plain, [fail], phi0 + omega * delay, flights=True)
+    assert [(m.uav, m.to_level, m.to_cell) for m in heard.moves] == \
+        [(m.uav, m.to_level, m.to_cell) for m in base.moves]
+    assert len(heard.flights.flights) == len(base.flights.flights) > 0
+    assert heard.flights.recovery_time == pytest.approx(delay + base.flights.recovery_time,
+                                                        abs=1e-3)
+
+
+def test_short_range_leaves_movers_unreached(uh_config):
+    """A range shorter than a leaf side links nobody: every failure undetected, nothing
+    moves, the failed leaves stay holes; the document says so."""
+    from mcres.sim.scenario import scenario_document, scenarios
+
+    model = _model(uh_config, range_m=50, heartbeat_s=1, timeout_beats=2)
+    (s,) = scenarios(model, [[3, 17]], 0.0, flights=True)
+    doc = scenario_document(model, s)
+    assert doc["comms"]["undetected"] == [3, 17] and doc["moves"] == []
+    assert not doc["success"] and sorted(doc["uncovered"]) == [3, 17]
+    assert all(f["detectors"] == [] and f["detection_time"] is None
+               for f in doc["comms"]["failures"])
+
+
+BAD = [("range_m", 0, "comms.range_m"), ("range_m", -5, "comms.range_m"),
+       ("heartbeat_s", 0, "comms.heartbeat_s"), ("timeout_beats", 0, "comms.timeout_beats"),
+       ("hop_latency_s", -0.1, "comms.hop_latency_s")]
+
+
+@pytest.mark.parametrize("key,value,field", BAD)
+def test_bad_comms_exits_2_naming_the_field(tmp_path, key, value, field):
+    config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
+    config["comms"][key] = value
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(config))
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(path), "--out",
+                           str(out)], capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert field in done.stderr and "Traceback" not in done.stderr
+    assert not out.exists()

@@ -24,6 +24,9 @@ def scenarios(model: Model, failed_sets, phase: float | None = None,
     """Failed sets (lists of UAV ids) through the engine in one vmapped call; with transitions
     and ``flights``, each scenario's movers are timed for level 1's phase ``phase`` at the
     failures (default: the config's ``transitions.failure_phase``, else 0)."""
+    if model.config.comms is not None:  # failures learnt over radio links (SPEC 9)
+        from .radio import heard_scenarios
+        return heard_scenarios(model, failed_sets, phase, flights)
     masks = np.stack([model.failed_mask(s) for s in failed_sets])
     outcome, trace = jax.device_get(model.recover_traced(model.tables, jnp.asarray(masks)))
     pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
@@ -61,6 +64,7 @@ class Scenario:
     uncovered: list[int]  # leaf ids
     levels: dict[int, int]  # active UAVs per level
     flights: Flights | None = None  # with transitions enabled (SPEC 6)
+    radio: dict | None = None  # with `comms:` (SPEC 9): detectors, hops, break-off times
 
 
 def _describe(packing: Packing, tables: Tables, mask, outcome, trace, start=None) -> Scenario:
@@ -146,6 +150,8 @@ def scenario_document(model, result) -> dict:
         "levels": {str(l): c for l, c in result.levels.items()},
         "uavs": uavs, "moves": moves, "uncovered": result.uncovered,
     }
+    if result.radio is not None:
+        doc["comms"] = result.radio
     flights = result.flights
     if flights is not None:
         # A UAV moved more than once flies once, from its level-1 circle to its final one: the
