@@ -6,7 +6,8 @@ from __future__ import annotations
 from .config import Config
 from .geometry.packing import Packing, build_packing
 from .sim.model import Model
-from .sim.scenario import Scenario, scenarios
+from .sim.radio import any_scenarios as scenarios
+from .sim.scenario import Scenario
 
 
 def plan(config: Config | Model) -> Packing:

@@ -217,7 +217,8 @@ def cmd_scenario(args) -> int:
     config = load_config(args.config)
     _prepare_jax(args)
     from .sim.model import Model
-    from .sim.scenario import scenario_document, scenarios
+    from .sim.radio import any_scenarios as scenarios
+    from .sim.scenario import scenario_document
 
     model = Model(config)
     if args.then:
@@ -250,6 +251,9 @@ def _scenario_then(args, model) -> int:
 
     if args.fail_file:
         raise ConfigError("--then", "takes one scenario: use --fail, not --fail-file")
+    if model.config.comms is not None:
+        raise ConfigError("--then", "events over time with comms: are not supported yet "
+                                    "(SPEC 9 is simulated for a batch at t = 0)")
     first = _ids(args.fail or "", "--fail")
     model.failed_mask(first)  # the first batch's ids: in range, each once
     batches = then_batches(first, args.then, model.packing.n_leaves)

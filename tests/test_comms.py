@@ -5,6 +5,7 @@ from __future__ import annotations
 import random
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +18,8 @@ from mcres.engine.comms import UNREACHED, comms_tables, recover_heard
 from mcres.engine.rules import recover_batch
 from mcres.reference.comms import hear
 from mcres.reference.comms import recover_heard as reference_heard
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 def random_failures(n: int, seed: int) -> list[int]:
@@ -119,7 +122,7 @@ def test_recovery_is_delay_plus_advanced_phase(uh_config):
     """SPEC 9 (issue item 8): everyone linked, no hop latency. The recovery time counted from
     the failure is the detection delay plus the plain scenario's with level 1's phase
     advanced by that delay (the fleet flew on for the delay before breaking off)."""
-    from mcres.sim.scenario import scenarios
+    from mcres.sim.radio import any_scenarios as scenarios
 
     radio = _model(uh_config, range_m=1e5, heartbeat_s=1.5, timeout_beats=3, hop_latency_s=0)
     plain = _model(uh_config)
@@ -138,7 +141,8 @@ def test_recovery_is_delay_plus_advanced_phase(uh_config):
 def test_short_range_leaves_movers_unreached(uh_config):
     """A range shorter than a leaf side links nobody: every failure undetected, nothing
     moves, the failed leaves stay holes; the document says so."""
-    from mcres.sim.scenario import scenario_document, scenarios
+    from mcres.sim.radio import any_scenarios as scenarios
+    from mcres.sim.scenario import scenario_document
 
     model = _model(uh_config, range_m=50, heartbeat_s=1, timeout_beats=2)
     (s,) = scenarios(model, [[3, 17]], 0.0, flights=True)

@@ -20,7 +20,7 @@ from ..engine.comms import UNREACHED, comms_tables, heard_outcome, relay
 from ..geometry.levels import quality_unit
 from ..transits.sortie import event_flights
 from .model import Model
-from .scenario import Scenario, _describe
+from .scenario import Scenario, _describe, scenarios
 
 
 @jax.jit
@@ -32,6 +32,14 @@ def _engine(tables, ct, masks):
 def paper_bound(config) -> float:
     """The paper's least radio range, ``sqrt(2) r_L`` (metres)."""
     return math.sqrt(2) * config.vehicle.min_loiter_radius * 2.0 ** (config.packing.levels - 1)
+
+
+def any_scenarios(model: Model, failed_sets, phase: float | None = None,
+                  flights: bool = False) -> list[Scenario]:
+    """:func:`mcres.sim.scenario.scenarios`, over the radio when the config has ``comms:``."""
+    if model.config.comms is None:
+        return scenarios(model, failed_sets, phase, flights)
+    return heard_scenarios(model, failed_sets, phase, flights)
 
 
 def heard_scenarios(model: Model, failed_sets, phase: float | None = None,

@@ -24,9 +24,6 @@ def scenarios(model: Model, failed_sets, phase: float | None = None,
     """Failed sets (lists of UAV ids) through the engine in one vmapped call; with transitions
     and ``flights``, each scenario's movers are timed for level 1's phase ``phase`` at the
     failures (default: the config's ``transitions.failure_phase``, else 0)."""
-    if model.config.comms is not None:  # failures learnt over radio links (SPEC 9)
-        from .radio import heard_scenarios
-        return heard_scenarios(model, failed_sets, phase, flights)
     masks = np.stack([model.failed_mask(s) for s in failed_sets])
     outcome, trace = jax.device_get(model.recover_traced(model.tables, jnp.asarray(masks)))
     pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
