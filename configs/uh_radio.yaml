@@ -16,5 +16,16 @@ vehicle:
   max_climb_deg: 15
 packing: {levels: 4, leaf_side: paper, keep: overlap}
 failures: {model: k_of_n, k: 19}
-comms: {range_m: 1000, heartbeat_s: 1.0, timeout_beats: 3, hop_latency_s: 0.2}
+comms:
+  range_m: 1000           # above the paper's bound
+  heartbeat_s: 1.0
+  timeout_beats: 3        # detection 3 s after a failure
+  hop_latency_s: 0.2
+  sweep:                  # one Monte-Carlo point per value (leaf side 80 m, diagonal 113 m)
+    param: range_m
+    values: [60, 100, 150, 300, 600, 905, 1200]
 run: {trials: 2000, seed: 0}
+# The CI gate over radio links: at 1000 m every failure is heard and every mover reached.
+expect:
+  - {metric: undetected_rate, op: "<=", value: 0.01}
+  - {metric: unreached_rate, op: "<=", value: 0.01}

@@ -26,6 +26,7 @@ class MetricName:
     timed: bool = False  # needs transit times (SPEC 6)
     mission: bool = False  # judged over sorties (SPEC 8): needs a mission: block
     seconds: bool = False  # spelt ``name:<seconds>`` (a time into the sortie)
+    comms: bool = False  # judged over the radio's trials (SPEC 9): needs a comms: block
 
 
 #: Every metric an expectation can name.
@@ -45,6 +46,10 @@ METRICS: dict[str, MetricName] = {
                                         mission=True),
     "loss_time_p05": MetricName("5th percentile of the time of the first loss of full "
                                 "coverage (censored at the sortie's end), seconds", mission=True),
+    "undetected_rate": MetricName("mean over trials of the share of failures no alive UAV is "
+                                  "linked to (SPEC 9)", comms=True),
+    "unreached_rate": MetricName("mean over trials of the share of movers the news never "
+                                 "reaches (SPEC 9)", comms=True),
 }
 
 
@@ -115,6 +120,12 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
             elif metric.mission and e.at is not None:
                 problems.append((k, "at", f"{e.metric} is judged over the sorties, which "
                                  "have no sweep point"))
+            if metric.comms and config.comms is None:
+                problems.append((k, "metric", f"{e.metric} is judged over radio links: the "
+                                 "config needs a comms: block (SPEC 9)"))
+            elif metric.comms and e.at is not None:
+                problems.append((k, "at", f"{e.metric} is judged at the headline comms "
+                                 "setting, which has no sweep point"))
         try:
             point_index(config, e.at)
         except ConfigError as err:

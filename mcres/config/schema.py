@@ -161,6 +161,11 @@ class Mission(_Model):
                           "of one UAV, s")
 
 
+class CommsSweep(_Model):
+    param: Literal["range_m", "heartbeat_s", "timeout_beats", "hop_latency_s"]
+    values: list[FiniteFloat] = Field(min_length=1)
+
+
 class Comms(_Model):
     """SPEC 9: failures are learnt over radio links between neighbours, not at once by all."""
 
@@ -171,6 +176,29 @@ class Comms(_Model):
                                "counts as failed")
     hop_latency_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="relay delay "
                                  "per hop, s")
+    # One Monte-Carlo point per value of one comms parameter (SPEC 9's figure of success
+    # against radio range); kept inside the block until sweeps take any parameter.
+    sweep: "CommsSweep | None" = None
+
+    @model_validator(mode="after")
+    def _sweep_values_valid(self) -> "Comms":
+        if self.sweep is not None:
+            for value in self.sweep.values:
+                self.at(value)
+        return self
+
+    def at(self, value: float) -> "Comms":
+        """This block with the swept parameter at ``value`` (and no sweep)."""
+        name = self.sweep.param
+        point = {**self.model_dump(exclude={"sweep"}), name: value}
+        if name == "timeout_beats":
+            if value != int(value):
+                raise ValueError(f"sweep value {value:g}: timeout_beats must be a whole number")
+            point[name] = int(value)
+        try:
+            return Comms.model_validate(point)
+        except ValidationError as err:
+            raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
 
     @property
     def detection_delay(self) -> float:

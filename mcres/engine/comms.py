@@ -128,3 +128,28 @@ def recover_heard(tables: Tables, ct: CommsTables, failed: jax.Array, recover) -
     planned = recover(tables, detected)
     out, counts = jax.vmap(partial(heard_outcome, tables))(failed, planned, detected, hops)
     return out, Heard(detected, detector, hops, *counts)
+
+
+@partial(jax.jit, static_argnames=("fail", "recover", "batch"))
+def run_heard(tables: Tables, ct: CommsTables, ftables, params: dict, key: jax.Array,
+              index: jax.Array, *, fail, recover, batch: int = 32) -> dict:
+    """The trials ``index`` (one chunk) over the radio: per trial the outcome in truth and
+    the radio's counts. Trial ``t`` draws the failures a plain run draws
+    (``fold_in(key, t)``). Traced tables: a sweep over the range compiles once per table
+    width (:func:`neighbour_table` takes a fixed one)."""
+    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
+    failed = jax.vmap(lambda k: fail(k, ftables, params))(keys)
+    size = index.shape[0]
+    step = min(batch, size)
+    while size % step:
+        step //= 2
+
+    def one_batch(failed):
+        out, heard = recover_heard(tables, ct, failed, recover)
+        return {"success": out.success, "covered_weight": out.covered_weight,
+                "n_failed": out.n_failed, "n_undetected": heard.n_undetected,
+                "n_movers": heard.n_movers, "n_unreached": heard.n_unreached,
+                "max_hops": heard.max_hops}
+
+    rows = jax.lax.map(one_batch, failed.reshape((size // step, step) + failed.shape[1:]))
+    return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), rows)

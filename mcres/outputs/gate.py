@@ -41,6 +41,7 @@ from ..config.metrics import expectation_problems, parse_metric, point_index
 from ..geometry.levels import quality_unit
 from ..sim.accumulator import HIST_BINS, TIME_BIN_MS, Accumulator
 from ..sim.mission import run_mission
+from ..sim.radio_mc import run_comms
 from ..sim.model import Model
 from ..sim.simulator import Simulator
 from ..sim.stats import mean_bounds, proportion_bounds, quantile_bounds
@@ -163,6 +164,33 @@ MISSION_BOUNDS: dict[str, Callable] = {
 }
 
 
+def _share_bounds(totals: dict, name: str, confidence: float) -> Bounds:
+    """Bounds on the mean per-trial share of failures undetected (movers unreached).
+
+    A trial's share is at most 1 when it has one and 0 otherwise, so its mean is at most the
+    share of trials that have one: the Clopper-Pearson upper bound of that proportion holds
+    where the normal bound would not (all zeros have no variance). The lower bound is the
+    normal one over the shares.
+    """
+    n = totals["trials"]
+    mean = totals[f"{name}_share"] / n
+    low, _ = mean_bounds(totals[f"{name}_share"], totals[f"{name}_share_sq"], n, confidence,
+                         0.0, 1.0)
+    _, high = proportion_bounds(totals[f"trials_{name}"], n, confidence)
+    return Bounds(mean, float(low), float(max(high, mean)))
+
+
+#: The bounds of the metrics judged over radio links (SPEC 9), ``(totals, c)`` with the
+#: headline's totals of :func:`mcres.sim.radio_mc.run_comms`.
+COMMS_BOUNDS: dict[str, Callable] = {
+    name: (lambda totals, c, name=name: _share_bounds(totals, name, c))
+    for name in ("undetected", "unreached")
+}
+
+
+COMMS_METRICS = {"undetected_rate": "undetected", "unreached_rate": "unreached"}
+
+
 @dataclass(frozen=True)
 class Verdict:
     """One expectation's outcome at the look the gate stopped at."""
@@ -260,11 +288,15 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
             simulator.run_point(i, n, seed, acc=acc)  # continues acc from acc.trials
         # Sorties are keyed by index too: n of them from scratch are the first n of any run.
         totals = run_mission(simulator.model, n, seed, at=at) if sorties else None
+        radio = (run_comms(simulator.model, n, seed, headline_only=True)[0]
+                 if any(metric in COMMS_METRICS for metric, _ in metrics) else None)
         verdicts = []
         for e, (metric, level), point in zip(config.expect, metrics, points):
             c = look_confidence(e.confidence, len(looks))
             if metric in MISSION_BOUNDS:
                 b = MISSION_BOUNDS[metric](totals, simulator.model.tables, level, c)
+            elif metric in COMMS_METRICS:
+                b = COMMS_BOUNDS[COMMS_METRICS[metric]](radio, c)
             else:
                 b = BOUNDS[metric](runs[point][1], simulator.model.tables, level, c)
             verdicts.append(Verdict(e.metric, e.op, e.value, e.confidence, e.at,

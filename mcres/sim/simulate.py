@@ -28,6 +28,7 @@ class RunResult:
     points: list[Point]
     provenance: dict
     mission: dict | None = None  # the sorties' block (SPEC 8), with a `mission:` config
+    comms: dict | None = None  # the radio's block (SPEC 9), with a `comms:` config
 
     def summary(self) -> dict:
         total = self.model.tables.total_weight
@@ -37,6 +38,8 @@ class RunResult:
         }
         if self.mission is not None:
             out["mission"] = self.mission
+        if self.comms is not None:
+            out["comms"] = self.comms
         return out
 
     def frame(self) -> pd.DataFrame:
@@ -113,7 +116,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         simulator.save_tables(cache)
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
-    return RunResult(config, model, points, provenance, _mission(model))
+    return RunResult(config, model, points, provenance, _mission(model), _comms(model))
 
 
 def _mission(model: Model) -> dict | None:
@@ -125,6 +128,15 @@ def _mission(model: Model) -> dict | None:
     tables = model.tables
     return mission_summary(model.config, run_mission(model), tables.total_weight,
                            tables.total_weight * 2 ** (tables.levels - 1))
+
+
+def _comms(model: Model) -> dict | None:
+    """The trials over radio links of a ``comms:`` config (SPEC 9); None without one."""
+    if model.config.comms is None:
+        return None
+    from .radio_mc import comms_summary, run_comms
+
+    return comms_summary(model.config, run_comms(model), model.tables.total_weight)
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
