@@ -41,8 +41,8 @@ from ..config.metrics import expectation_problems, parse_metric, point_index
 from ..geometry.levels import quality_unit
 from ..sim.accumulator import HIST_BINS, TIME_BIN_MS, Accumulator
 from ..sim.mission import run_mission
-from ..sim.radio_mc import run_comms
 from ..sim.model import Model
+from ..sim.radio_mc import run_comms
 from ..sim.simulator import Simulator
 from ..sim.stats import mean_bounds, proportion_bounds, quantile_bounds
 from ..util.files import atomic_write
