@@ -23,7 +23,7 @@ comms:
   hop_latency_s: 0.2
   sweep:                  # one Monte-Carlo point per value (leaf side 80 m, diagonal 113 m)
     param: range_m
-    values: [60, 100, 150, 300, 600, 905, 1200]
+    values: [60, 100, 150, 300, 600, 910, 1200]
 run: {trials: 2000, seed: 0}
 # The CI gate over radio links: at 1000 m every failure is heard and every mover reached.
 expect:

@@ -37,6 +37,7 @@ from .paths import (
                      transition_detail,
                      transition_paths,
 )
+from .radio import comms_range
 from .style import (
                      LEVEL_COLOURS,
                      MAIN_PARAM,
@@ -47,7 +48,7 @@ from .style import (
 )
 
 __all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "STYLE", "FlightPaths",
-           "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "flight_paths",
+           "comms_range", "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "flight_paths",
            "level_colour", "level_distribution", "longest_flight", "qoc_distribution",
            "recovery_time_distribution", "resilience_curves", "scenario_panels", "setting_label",
            "subset", "survival_curve", "transition_detail", "transition_paths"]

@@ -92,6 +92,11 @@ def write_report(run_dir: Path) -> list[Path]:
         back += [transitions_table(run, transit), flights_table(transit)]
     back += [sweep_table(run), provenance_table(run)]
     specs = figure_specs(run, example, transit)
+    comms = run.summary.get("comms")
+    if comms:  # failures over radio links (SPEC 9): a table up front and the range figure
+        from .radio import comms_specs, comms_table
+        front.append(comms_table(comms))
+        specs += comms_specs(comms)
     summary = verdict(run, transit)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
