@@ -1,0 +1,123 @@
+"""The Monte Carlo over radio links (SPEC 9): held to the plain run and to the reference,
+one compile per sweep, the summary block, the gate's metrics."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import yaml
+
+from mcres.config import Comms
+from mcres.engine.comms import comms_tables, run_heard
+from mcres.engine.failures import build_failure_tables, sampler
+from mcres.engine.rules import recover_batch
+from mcres.reference.comms import recover_heard as reference_heard
+from mcres.sim.model import Model
+from mcres.sim.radio_mc import comms_summary, run_comms
+from mcres.sim.simulator import Simulator
+
+TRIALS = 256
+
+
+def _with(config, **comms):
+    return Model(config.model_copy(update={"comms": Comms(**comms)}))
+
+
+def test_everyone_linked_matches_the_plain_run(uh_config):
+    """Same trials (fold_in per index), a range that links every pair: the comms pass's
+    successes and covered weight are the plain headline's, and nothing goes unheard."""
+    model = _with(uh_config.with_run(trials=TRIALS), range_m=1e5, heartbeat_s=1,
+                  timeout_beats=1)
+    (point,) = run_comms(model, TRIALS, seed=3)
+    plain = Simulator(Model(uh_config)).run_point(0, TRIALS, 3)
+    assert point["trials"] == plain.trials == TRIALS
+    assert point["success"] == plain.success
+    assert point["covered_weight"] == plain.covered_weight
+    assert point["n_undetected"] == 0 and point["n_unreached"] == 0 and point["n_movers"] > 0
+
+
+def test_monte_carlo_rows_match_the_reference(uh_config):
+    """The chunk program's per-trial rows against the reference, on the failed sets that
+    trial keys draw (a range of 100 m: edge neighbours only, so some losses go unheard)."""
+    config = uh_config.model_copy(update={"failures": type(uh_config.failures)(
+        model="k_of_n", k=40)})
+    model = _with(config, range_m=100, heartbeat_s=1, timeout_beats=2)
+    packing = model.packing
+    fail, params = sampler([config.failures], packing.n_leaves)
+    ftables = build_failure_tables(packing)
+    ct = comms_tables(packing, config.vehicle, 100.0)
+    key, index = jax.random.key(5), jnp.arange(32, dtype=jnp.int32)
+    rows = jax.device_get(run_heard(model.tables, ct, ftables, params[0], key, index,
+                                    fail=fail, recover=recover_batch))
+    keys = jax.vmap(lambda t: jax.random.fold_in(key, t))(index)
+    masks = np.asarray(jax.vmap(lambda k: fail(k, ftables, params[0]))(keys))
+    seen = 0
+    for t in range(32):
+        ref, radio = reference_heard(packing, config.vehicle, model.config.comms,
+                                     np.nonzero(masks[t])[0].tolist())
+        assert bool(rows["success"][t]) == ref.success
+        assert int(rows["n_undetected"][t]) == len(radio.undetected)
+        assert int(rows["n_movers"][t]) == len(radio.hops)
+        assert int(rows["n_unreached"][t]) == len(radio.unreached)
+        seen += len(radio.undetected) + len(radio.unreached)
+    assert seen > 0
+
+
+def test_sweep_compiles_once_and_summarises(uh_config):
+    model = _with(uh_config, range_m=1000, heartbeat_s=1, timeout_beats=3, hop_latency_s=0.5,
+                  sweep={"param": "range_m", "values": [60, 100, 1200]})
+    before = run_heard._cache_size()
+    totals = run_comms(model, 64, seed=0)
+    assert run_heard._cache_size() - before <= 1  # one program for the whole sweep
+    s = comms_summary(model.config, totals, model.tables.total_weight)
+    assert s["paper_bound_m"] == pytest.approx(np.sqrt(2) * 640)
+    assert s["meets_paper_bound"] is True
+    r60, r100, r1200 = s["sweep"]["points"]
+    # 60 m is less than a leaf side: nobody is linked, every failure is a hole.
+    assert r60["undetected_rate"] == 1.0 and r60["success_rate"]["mean"] == 0.0
+    assert r60["news_latency_mean_s"] is None
+    assert r1200["meets_paper_bound"] and not r100["meets_paper_bound"]
+    assert r1200["undetected_rate"] == 0.0 and r1200["success_rate"]["mean"] == 1.0
+    assert r100["news_latency_mean_s"] >= 3.0
+
+
+def _run_check(tmp_path, config: dict) -> subprocess.CompletedProcess:
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(config))
+    return subprocess.run([sys.executable, "-m", "mcres.cli", "check", str(path), "--trials",
+                           "200"], capture_output=True, text=True)
+
+
+def test_gate_judges_undetected_rate(tmp_path):
+    from tests.test_comms import CONFIGS
+
+    config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
+    config["comms"]["range_m"] = 60  # links nobody: every failure undetected
+    config["comms"].pop("sweep")
+    done = _run_check(tmp_path, config)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "undetected_rate" in done.stdout and "FAIL" in done.stdout
+    config.pop("comms")
+    done = _run_check(tmp_path, config)
+    assert done.returncode == 2 and "comms" in done.stderr
+
+
+def test_summary_json_has_the_comms_block(tmp_path):
+    from tests.test_comms import CONFIGS
+
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "mcres.cli", "run",
+                           str(CONFIGS / "uh_radio.yaml"), "--trials", "128", "--out",
+                           str(out)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    comms = json.loads((out / "summary.json").read_text())["comms"]
+    assert [p["range_m"] for p in comms["sweep"]["points"]] == [60, 100, 150, 300, 600, 910,
+                                                                 1200]
+    html = (out / "report.html").read_text()
+    assert "fig-comms-range" in html and "meets the paper&#39;s bound" in html
