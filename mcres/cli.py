@@ -174,6 +174,13 @@ def cmd_run(args) -> int:
                   f"end in {1 - loss['lost_fraction']:.4f}; loss time p05 {loss['p05']:g} s; "
                   f"coverage {mission['coverage_mean']['mean']:.4f}, QoC "
                   f"{mission['qoc_mean']['mean']:.4f} (time averages)")
+        comms = result.comms
+        if comms is not None:  # SPEC 9: the headline over radio links, one line per point
+            print(f"\nover radio links (paper's bound sqrt(2) r_L = {comms['paper_bound_m']:.1f} m):")
+            for p in [comms] + (comms["sweep"]["points"] if comms["sweep"] else []):
+                print(f"  range {p['range_m']:g} m: success {p['success_rate']['mean']:.4f}, "
+                      f"undetected {p['undetected_rate']:.4f}, unreached "
+                      f"{p['unreached_rate']:.4f}, max hops {p['max_hops']}")
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
               f"{result.provenance['wall_s']:.1f} s; results in {out}/")
         print("time: " + ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds
