@@ -170,3 +170,22 @@ def test_bad_comms_exits_2_naming_the_field(tmp_path, key, value, field):
     assert done.returncode == 2, done.stderr
     assert field in done.stderr and "Traceback" not in done.stderr
     assert not out.exists()
+
+
+def test_relayed_movers_break_off_late(uh_config):
+    """Edge neighbours only (100 m), a block of losses: some movers hear the news over a
+    relay hop, break off at t_d + h * hop_latency and arrive after it; the recovery time,
+    counted from the failure, is the latest arrival."""
+    from mcres.sim.radio import any_scenarios as scenarios
+    from mcres.sim.scenario import scenario_document
+
+    model = _model(uh_config, range_m=100, heartbeat_s=1, timeout_beats=3, hop_latency_s=0.2)
+    (s,) = scenarios(model, [list(range(60, 81))], 0.0, flights=True)
+    doc = scenario_document(model, s)
+    movers = doc["comms"]["movers"]
+    assert any(m["hops"] >= 1 for m in movers)
+    arrival = {f.uav: f.arrival for f in s.flights.flights}
+    for m in movers:
+        assert m["break_off"] == pytest.approx(3.0 + 0.2 * m["hops"])
+        assert arrival[m["uav"]] > m["break_off"]
+    assert doc["recovery_time"] == pytest.approx(max(arrival.values()))
