@@ -121,3 +121,19 @@ def test_summary_json_has_the_comms_block(tmp_path):
                                                                  1200]
     html = (out / "report.html").read_text()
     assert "fig-comms-range" in html and "meets the paper&#39;s bound" in html
+
+
+def test_without_comms_nothing_changes(uh_config):
+    """No `comms:`: the scenario goes the plain way (same document, no comms part), and a
+    run's summary has no comms block."""
+    from mcres.sim.radio import any_scenarios
+    from mcres.sim.scenario import scenario_document, scenarios
+    from mcres.sim.simulate import simulate
+
+    model = Model(uh_config)
+    fail = [3, 17, 42]
+    plain = scenario_document(model, scenarios(model, [fail], 0.0, flights=False)[0])
+    routed = scenario_document(model, any_scenarios(model, [fail], 0.0, flights=False)[0])
+    assert routed == plain and "comms" not in routed
+    result = simulate(uh_config.model_copy(update={"sweep": None}), trials=64)
+    assert result.comms is None and "comms" not in result.summary()

@@ -24,9 +24,8 @@ from .scenario import Scenario, _describe, scenarios
 
 
 @jax.jit
-def _engine(tables, ct, masks):
-    detected, detector, hops = jax.vmap(lambda f: relay(ct, f))(masks)
-    return detected, detector, hops
+def _engine(ct, masks):
+    return jax.vmap(lambda f: relay(ct, f))(masks)
 
 
 def paper_bound(config) -> float:
@@ -48,7 +47,7 @@ def heard_scenarios(model: Model, failed_sets, phase: float | None = None,
     comms, packing, tables = model.config.comms, model.packing, model.tables
     ct = comms_tables(packing, model.config.vehicle, comms.range_m)
     masks = np.stack([model.failed_mask(s) for s in failed_sets])
-    detected, detector, hops = jax.device_get(_engine(tables, ct, jnp.asarray(masks)))
+    detected, detector, hops = jax.device_get(_engine(ct, jnp.asarray(masks)))
     planned, trace = jax.device_get(model.recover_traced(tables, jnp.asarray(detected)))
     truth, _ = jax.device_get(jax.vmap(lambda f, p, d, h: heard_outcome(tables, f, p, d, h))(
         jnp.asarray(masks), planned, jnp.asarray(detected), jnp.asarray(hops)))
