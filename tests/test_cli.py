@@ -113,6 +113,12 @@ BAD = {
     "sweep point": ("sweep: {param: vehicle.speed, values: [15, 300]}",
                     "sweep point vehicle.speed = 300"),
     "unsweepable": ("sweep: {param: run.trials, values: [1]}", "run cannot be swept"),
+    "mission sweep": ("mission: {duration_s: 600, mtbf_s: 900}\n"
+                      "sweep: {param: mission.mtbf_s, values: [600]}", "mission.* cannot be swept"),
+    "comms sweep": ("comms: {range_m: 300, heartbeat_s: 1, timeout_beats: 3}\n"
+                    "sweep: {param: comms.range_m, values: [200]}", "comms.sweep"),
+    "sortie lending": ("mission: {duration_s: 600, mtbf_s: 900}\npolicy: {lending: false}",
+                       "policy.lending"),
     "grid at": ("sweep: [{param: vehicle.speed, values: [15]}, {param: failures.k, values: [1]}]"
                 "\nexpect: [{metric: success_rate, op: '>=', value: 0.9, at: 15}]",
                 "expect.0.at"),

@@ -9,6 +9,7 @@ from .schema import (
                      Area,
                      Base,
                      Cluster,
+                     Comms,
                      Config,
                      Expectation,
                      Fraction,
@@ -23,8 +24,8 @@ from .schema import (
 )
 
 __all__ = ["Area", "Base", "Cluster", "Config", "ConfigError", "Expectation", "Fraction", "IID",
-           "KOfN", "Mission", "Origin", "Packing", "Policy", "Ring", "Run", "Sweep", "Transitions",
-           "Vehicle", "load_config",
+           "Comms", "KOfN", "Mission", "Origin", "Packing", "Policy", "Ring", "Run", "Sweep",
+           "Transitions", "Vehicle", "load_config",
            "parse_config"]
 
 

@@ -144,6 +144,51 @@ class Mission(_Model):
                           "of one UAV, s")
 
 
+class CommsSweep(_Model):
+    param: Literal["range_m", "heartbeat_s", "timeout_beats", "hop_latency_s"]
+    values: list[FiniteFloat] = Field(min_length=1)
+
+
+class Comms(_Model):
+    """SPEC 9: failures are learnt over radio links between neighbours, not at once by all."""
+
+    range_m: float = Field(gt=0, allow_inf_nan=False, description="radio range between "
+                           "circle centres (3-D), metres")
+    heartbeat_s: float = Field(gt=0, allow_inf_nan=False, description="heartbeat period, s")
+    timeout_beats: int = Field(gt=0, description="missed heartbeats before a neighbour "
+                               "counts as failed")
+    hop_latency_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="relay delay "
+                                 "per hop, s")
+    # One Monte-Carlo point per value of one comms parameter (SPEC 9's figure of success
+    # against radio range); kept inside the block until sweeps take any parameter.
+    sweep: "CommsSweep | None" = None
+
+    @model_validator(mode="after")
+    def _sweep_values_valid(self) -> "Comms":
+        if self.sweep is not None:
+            for value in self.sweep.values:
+                self.at(value)
+        return self
+
+    def at(self, value: float) -> "Comms":
+        """This block with the swept parameter at ``value`` (and no sweep)."""
+        name = self.sweep.param
+        point = {**self.model_dump(exclude={"sweep"}), name: value}
+        if name == "timeout_beats":
+            if value != int(value):
+                raise ValueError(f"sweep value {value:g}: timeout_beats must be a whole number")
+            point[name] = int(value)
+        try:
+            return Comms.model_validate(point)
+        except ValidationError as err:
+            raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
+
+    @property
+    def detection_delay(self) -> float:
+        """``timeout_beats * heartbeat_s``: from a failure to its detection, seconds."""
+        return self.timeout_beats * self.heartbeat_s
+
+
 class Policy(_Model):
     """SPEC 10: which rule picks a mover, and whether step B (lend) runs.
 
@@ -195,6 +240,7 @@ class Config(_Model):
     base: Base | None = None  # absent: the area's south-west corner, heading east
     expect: list[Expectation] = []
     mission: Mission | None = None  # SPEC 8; with it `failures:` is an optional t = 0 batch
+    comms: Comms | None = None  # SPEC 9; absent: every failure is known to all at once
 
     @model_validator(mode="before")
     @classmethod
@@ -311,6 +357,15 @@ class Config(_Model):
         return self
 
     @model_validator(mode="after")
+    def _comms_single_batch(self) -> "Config":
+        # SPEC 9 over sorties (detection at every event of a mission) is not built yet: say so
+        # rather than run sorties whose failures are silently known at once.
+        if self.comms is not None and self.mission is not None:
+            raise ValueError("comms: is not supported together with mission: yet (failures "
+                             "over radio links are simulated for a batch at t = 0)")
+        return self
+
+    @model_validator(mode="after")
     def _expectations_fit(self) -> "Config":
         if not self.expect:
             return self
@@ -367,6 +422,14 @@ def _check_sweep_path(config: Config, path: str) -> None:
     if parts[0] in UNSWEEPABLE:
         raise ValueError(f"sweep.param {path!r}: {parts[0]} cannot be swept "
                          f"(sweepable: any single value outside {', '.join(UNSWEEPABLE)})")
+    # The sorties and the radio pass run on the headline config beside the trials, so a
+    # design point's own mission: or comms: values would change nothing it reports.
+    if parts[0] == "mission":
+        raise ValueError(f"sweep.param {path!r}: sorties run on the headline config only; "
+                         "mission.* cannot be swept yet")
+    if parts[0] == "comms":
+        raise ValueError(f"sweep.param {path!r}: sweep the radio inside its block, "
+                         "comms.sweep: {param, values}")
     if parts[0] == "failures" and len(parts) == 2 and parts[1] not in SWEEPABLE[config.failures.model]:
         allowed = ", ".join(f"failures.{p}" for p in SWEEPABLE[config.failures.model])
         raise ValueError(f"sweep.param {path!r} is not a parameter of the "

@@ -61,6 +61,7 @@ class Scenario:
     uncovered: list[int]  # leaf ids
     levels: dict[int, int]  # active UAVs per level
     flights: Flights | None = None  # with transitions enabled (SPEC 6)
+    radio: dict | None = None  # with `comms:` (SPEC 9): detectors, hops, break-off times
 
 
 def _describe(packing: Packing, tables: Tables, mask, outcome, trace, start=None) -> Scenario:
@@ -146,6 +147,8 @@ def scenario_document(model, result) -> dict:
         "levels": {str(l): c for l, c in result.levels.items()},
         "uavs": uavs, "moves": moves, "uncovered": result.uncovered,
     }
+    if result.radio is not None:
+        doc["comms"] = result.radio
     flights = result.flights
     if flights is not None:
         # A UAV moved more than once flies once, from its level-1 circle to its final one: the

@@ -34,6 +34,7 @@ class RunResult:
     point_models: list[Model] | None = None
     design: list[dict] | None = None
     mission: dict | None = None  # the sorties' block (SPEC 8), with a `mission:` config
+    comms: dict | None = None  # the radio's block (SPEC 9), with a `comms:` config
 
     def summary(self) -> dict:
         models = self.point_models or [self.model] * len(self.points)
@@ -44,6 +45,8 @@ class RunResult:
         out = {"points": points, "provenance": self.provenance}
         if self.mission is not None:
             out["mission"] = self.mission
+        if self.comms is not None:
+            out["comms"] = self.comms
         return out
 
     def frame(self) -> pd.DataFrame:
@@ -85,17 +88,8 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     packing_s = time.perf_counter() - t0
     simulator = Simulator(model, devices=devices, cache=cache)
     if jax.process_count() > 1:
-        if checkpoint is not None or resume:
-            raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
-        if config.mission is not None:
-            raise ConfigError("mission", "sorties run in one process (with every local "
-                                         "device), not under jax.distributed yet")
-        start = time.perf_counter()
-        points = run_distributed(config, model, simulator)
-        wall = time.perf_counter() - start
-        provenance = _provenance(config, model, simulator, wall,
-                                 config.run.trials * len(points), 0, packing_s)
-        return RunResult(config, model, points, provenance)
+        return _simulate_distributed(model, simulator, checkpoint is not None or resume,
+                                     packing_s)
     tables = model.tables
     points = [Point(point_params(p), Accumulator(tables.levels, tables.n)) for p in simulator.points]
     saver = Checkpoint(checkpoint, config, simulator.chunk_size) if checkpoint else None
@@ -130,7 +124,26 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         simulator.save_tables(cache)
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
-    return RunResult(config, model, points, provenance, mission=_mission(model))
+    return RunResult(config, model, points, provenance, mission=_mission(model),
+                     comms=_comms(model))
+
+
+def _simulate_distributed(model: Model, simulator: Simulator, checkpointed: bool,
+                          packing_s: float) -> RunResult:
+    """:func:`simulate` under ``jax.distributed``: each process runs a slice of the trials."""
+    config = model.config
+    if checkpointed:
+        raise ConfigError("--resume", "checkpoints are not kept in multi-process runs")
+    for block in ("mission", "comms"):
+        if getattr(config, block) is not None:
+            raise ConfigError(block, f"the {block}: pass runs in one process (with every "
+                                     "local device), not under jax.distributed yet")
+    start = time.perf_counter()
+    points = run_distributed(config, model, simulator)
+    wall = time.perf_counter() - start
+    provenance = _provenance(config, model, simulator, wall, config.run.trials * len(points), 0,
+                             packing_s)
+    return RunResult(config, model, points, provenance)
 
 
 def _mission(model: Model) -> dict | None:
@@ -142,6 +155,15 @@ def _mission(model: Model) -> dict | None:
     tables = model.tables
     return mission_summary(model.config, run_mission(model), tables.total_weight,
                            tables.total_weight * 2 ** (tables.levels - 1))
+
+
+def _comms(model: Model) -> dict | None:
+    """The trials over radio links of a ``comms:`` config (SPEC 9); None without one."""
+    if model.config.comms is None:
+        return None
+    from .radio_mc import comms_summary, run_comms
+
+    return comms_summary(model.config, run_comms(model), model.tables.total_weight)
 
 
 def _simulate_design(config: Config, progress: bool, devices: list | None,
@@ -180,7 +202,8 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
     return RunResult(config, plan.points[0].model, points, provenance,
                      point_models=[d.model for d in plan.points],
                      design=[d.fields() for d in plan.points],
-                     mission=_mission(plan.points[0].model))
+                     mission=_mission(plan.points[0].model),
+                     comms=_comms(plan.points[0].model))
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,

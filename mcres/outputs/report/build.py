@@ -99,6 +99,11 @@ def write_report(run_dir: Path) -> list[Path]:
     specs.append(coverage_figure(run))  # E_k per UAV (issue 18)
     if full.config.design:
         specs.append(design_figure(full))
+    comms = run.summary.get("comms")
+    if comms:  # failures over radio links (SPEC 9): a table up front and the range figure
+        from .radio import comms_specs, comms_table
+        front.append(comms_table(comms))
+        specs += comms_specs(comms)
     summary = verdict(run, transit)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
