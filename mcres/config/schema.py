@@ -160,7 +160,8 @@ class Comms(_Model):
     hop_latency_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="relay delay "
                                  "per hop, s")
     # One Monte-Carlo point per value of one comms parameter (SPEC 9's figure of success
-    # against radio range); kept inside the block until sweeps take any parameter.
+    # against radio range); inside the block because the radio pass runs on the headline
+    # config, so a top-level sweep could not vary it.
     sweep: "CommsSweep | None" = None
 
     @model_validator(mode="after")
