@@ -95,7 +95,7 @@ def _run_check(tmp_path, config: dict) -> subprocess.CompletedProcess:
 
 
 def test_gate_judges_undetected_rate(tmp_path):
-    from tests.test_comms import CONFIGS
+    from test_comms import CONFIGS
 
     config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
     config["comms"]["range_m"] = 60  # links nobody: every failure undetected
@@ -109,7 +109,7 @@ def test_gate_judges_undetected_rate(tmp_path):
 
 
 def test_summary_json_has_the_comms_block(tmp_path):
-    from tests.test_comms import CONFIGS
+    from test_comms import CONFIGS
 
     out = tmp_path / "run"
     done = subprocess.run([sys.executable, "-m", "mcres.cli", "run",

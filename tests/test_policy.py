@@ -4,13 +4,13 @@ import jax
 import numpy as np
 import pytest
 import yaml
+from test_engine import random_scenarios
+from test_rules import children_by_cell
 
 from mcres import reference
 from mcres.config import ConfigError, parse_config
 from mcres.sim.scenario import scenarios as run_scenarios
 from mcres.sim.simulator import Simulator
-from tests.test_engine import random_scenarios
-from tests.test_rules import children_by_cell
 
 
 def with_policy(config, **policy):
