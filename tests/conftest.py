@@ -1,8 +1,10 @@
 """Shared fixtures: the project's configs, packed once per test session."""
 
+import logging
 import os
 from pathlib import Path
 
+import jax
 import pytest
 
 from mcres.config import load_config
@@ -42,3 +44,30 @@ def uh_model(uh_config):
 @pytest.fixture(scope="session")
 def campus_model(campus_config):
     return Model(campus_config)
+
+
+class TraceLog(logging.Handler):
+    """Counts JAX's "Finished tracing <name>" records while ``jax.log_compiles`` is on."""
+
+    def __init__(self):
+        super().__init__(logging.DEBUG)
+        self.names = []
+
+    def emit(self, record):
+        message = record.getMessage()
+        if message.startswith("Finished tracing "):
+            self.names.append(message.split()[2])
+
+    def count(self, name):
+        return self.names.count(name)
+
+
+@pytest.fixture
+def traces():
+    log, logger = TraceLog(), logging.getLogger("jax")
+    logger.addHandler(log)
+    try:
+        with jax.log_compiles(True):
+            yield log
+    finally:
+        logger.removeHandler(log)

@@ -1,9 +1,6 @@
 """The engine compiles once per table shape: later chunks, sweep points and seeds reuse it."""
 
-import logging
 
-import jax
-import pytest
 
 from mcres.sim.model import Model
 from mcres.sim.simulator import Simulator
@@ -12,31 +9,6 @@ from mcres.sim.simulator import Simulator
 CHUNK = 192
 
 
-class TraceLog(logging.Handler):
-    """Counts JAX's "Finished tracing <name>" records while ``jax.log_compiles`` is on."""
-
-    def __init__(self):
-        super().__init__(logging.DEBUG)
-        self.names = []
-
-    def emit(self, record):
-        message = record.getMessage()
-        if message.startswith("Finished tracing "):
-            self.names.append(message.split()[2])
-
-    def count(self, name):
-        return self.names.count(name)
-
-
-@pytest.fixture
-def traces():
-    log, logger = TraceLog(), logging.getLogger("jax")
-    logger.addHandler(log)
-    try:
-        with jax.log_compiles(True):
-            yield log
-    finally:
-        logger.removeHandler(log)
 
 
 def test_later_chunks_sweep_points_and_seeds_are_not_traced_again(uh_config, traces):

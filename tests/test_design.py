@@ -1,7 +1,6 @@
 """Sweeps over any parameter and two-axis grids (issue 18): each point re-packs when its
 geometry changes, and the engine compiles once per table shape, never per point otherwise."""
 
-import logging
 from pathlib import Path
 
 import jax
@@ -28,28 +27,6 @@ run: {{trials: {CHUNK}, chunk_size: {CHUNK}, seed: 3}}
 """
 
 
-class TraceLog(logging.Handler):
-    """Counts JAX's "Finished tracing <name>" records while ``jax.log_compiles`` is on."""
-
-    def __init__(self):
-        super().__init__(logging.DEBUG)
-        self.names = []
-
-    def emit(self, record):
-        message = record.getMessage()
-        if message.startswith("Finished tracing "):
-            self.names.append(message.split()[2])
-
-
-@pytest.fixture
-def traces():
-    log, logger = TraceLog(), logging.getLogger("jax")
-    logger.addHandler(log)
-    try:
-        with jax.log_compiles(True):
-            yield log
-    finally:
-        logger.removeHandler(log)
 
 
 def _config(extra: str):

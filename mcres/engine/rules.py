@@ -50,15 +50,10 @@ class Trace(NamedTuple):
     lender_promoted: tuple  # per level l >= 2: (H_l W_l,) id moved over the lender, -1
 
 
-def _promote(tables: Tables, occupant: list, level: int):
-    """Step A at ``level``: every uncovered cell with UAVs inside takes one of them (rule C).
-
-    Returns the new state, the id promoted over each cell (-1), the orphans left for step B
-    and the number of UAVs inside every cell.
-    """
-    below = occupant[: level - 1]
-    minima = _cover_minima(below, tables.exists, level - 1)
-    covered = _block(minima[-1], 1, jnp.min) >= 1  # nothing sits on `level` yet
+def _pick(tables: Tables, below: list, minima: list, covered: jax.Array, level: int):
+    """Rule C in every level-``level`` cell that is not ``covered`` and has UAVs below it
+    (grids ``below``, their cover ``minima``): the id chosen (-1 elsewhere), the grids below
+    without it, the number of UAVs inside each cell, and which cells needed one."""
     depths = [level - lv for lv in range(1, level)]
     inside = _fold([(o >= 0).astype(o.dtype) for o in below], depths, jnp.sum, jnp.add)
     need = ~covered & (inside > 0)
@@ -70,6 +65,19 @@ def _promote(tables: Tables, occupant: list, level: int):
     chosen = _choose(below, minima, ranks, tables.n_ranks[level - 2], depths, tables.n)
     chosen = jnp.where(need, chosen, -1)
     moved = [jnp.where((o >= 0) & (o == _spread(chosen, d)), -1, o) for o, d in zip(below, depths)]
+    return chosen, moved, inside, need
+
+
+def _promote(tables: Tables, occupant: list, level: int):
+    """Step A at ``level``: every uncovered cell with UAVs inside takes one of them (rule C).
+
+    Returns the new state, the id promoted over each cell (-1), the orphans left for step B
+    and the number of UAVs inside every cell.
+    """
+    below = occupant[: level - 1]
+    minima = _cover_minima(below, tables.exists, level - 1)
+    covered = _block(minima[-1], 1, jnp.min) >= 1  # nothing sits on `level` yet
+    chosen, moved, inside, _ = _pick(tables, below, minima, covered, level)
     occupant = moved + [chosen] + occupant[level:]
     # A promotion stays inside its cell, so the counts hold after step A, and the cells left
     # uncovered are exactly those with nobody inside: the orphans of step B.

@@ -20,8 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..geometry.packing import Packing
-from .quadtree import _choose, _cover_minima, _fold, _spread
-from .rules import Outcome, Trace, _finish, _leaf_levels, _level, _recover
+from .quadtree import _cover_minima, _spread
+from .rules import Outcome, Trace, _finish, _leaf_levels, _level, _pick, _recover
 from .tables import Tables, quad_order
 
 
@@ -31,17 +31,7 @@ def _promote_planned(tables: Tables, occupant: list, level: int):
     minima = _cover_minima(occupant, tables.exists, tables.levels)  # every level covers
     covered = minima[level - 1] >= 1
     below = occupant[: level - 1]
-    depths = [level - lv for lv in range(1, level)]
-    inside = _fold([(o >= 0).astype(o.dtype) for o in below], depths, jnp.sum, jnp.add)
-    need = ~covered & (inside > 0)
-    ranks = [
-        r.reshape(r.shape[:-1] + (1,) * (o.ndim - d))
-        for r, o, d in zip(tables.self_rank[level - 2], below, depths)
-    ]
-    chosen = _choose(below, minima[: level - 1], ranks, tables.n_ranks[level - 2], depths,
-                     tables.n)
-    chosen = jnp.where(need, chosen, -1)
-    moved = [jnp.where((o >= 0) & (o == _spread(chosen, d)), -1, o) for o, d in zip(below, depths)]
+    chosen, moved, inside, need = _pick(tables, below, minima[: level - 1], covered, level)
     # An uncovered cell has nobody over it at this level: the promoted UAV takes the seat.
     here = occupant[level - 1]
     occupant = moved + [jnp.where(need, chosen, here)] + occupant[level:]
