@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from mcres.cli import main
-from mcres.config import parse_config
+from mcres.config import ConfigError, parse_config
+from mcres.sim.events import run_events
 from mcres.sim.mission import mission_summary, run_mission
 from mcres.sim.model import Model
 
@@ -148,3 +149,14 @@ def test_bad_then_exits_2(then, words):
     result = mcres(*args)
     assert result.returncode == 2 and "--then" in result.stderr and words in result.stderr
     assert "Traceback" not in result.stderr and not result.stdout
+
+
+@pytest.mark.parametrize("block, field", [
+    ("policy: {lending: false}", "policy.lending"),
+    ("comms: {range_m: 300, heartbeat_s: 1, timeout_beats: 3}", "comms"),
+])
+def test_events_over_time_refuse_what_they_would_ignore(block, field):
+    model = Model(parse_config(UH.read_text() + "\n" + block + "\n"))
+    with pytest.raises(ConfigError) as err:
+        run_events(model, [(0, [17]), (300, [18])])
+    assert err.value.field == field

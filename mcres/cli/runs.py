@@ -154,12 +154,6 @@ def _scenario_then(args, model) -> int:
 
     if args.fail_file:
         raise ConfigError("--then", "takes one scenario: use --fail, not --fail-file")
-    if not model.config.policy.lending:
-        raise ConfigError("--then", "events over time run step B; the config's "
-                                    "policy.lending: false is not implemented for them yet")
-    if model.config.comms is not None:
-        raise ConfigError("--then", "events over time with comms: are not supported yet "
-                                    "(SPEC 9 is simulated for a batch at t = 0)")
     first = _ids(args.fail or "", "--fail")
     model.failed_mask(first)  # the first batch's ids: in range, each once
     batches = then_batches(first, args.then, model.packing.n_leaves)

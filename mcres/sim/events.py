@@ -31,6 +31,14 @@ def run_events(model: Model, batches, phase: float | None = None,
     transitions and ``flights``, each event's movers are flown (:mod:`mcres.transits.sortie`)
     with level 1's phase ``phase`` at ``t = 0`` (default: the config's
     ``transitions.failure_phase``, else 0)."""
+    # The planned-state rules (engine/state.py) always run step B and know no radio: refuse
+    # what they would silently ignore, for the API as for `mcres scenario --then`.
+    if not model.config.policy.lending:
+        raise ConfigError("policy.lending", "false is not implemented for events over time "
+                                            "yet; they run step B")
+    if model.config.comms is not None:
+        raise ConfigError("comms", "events over time with comms: are not supported yet "
+                                   "(SPEC 9 is simulated for a batch at t = 0)")
     n = model.packing.n_leaves
     where = {u: (1, tuple(int(v) for v in ij)) for u, ij in enumerate(model.packing.cells[0])}
     known = np.zeros(n, dtype=bool)
