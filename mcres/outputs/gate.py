@@ -279,8 +279,8 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
     start = time.perf_counter()
     metrics = [parse_metric(e.metric, config.packing.levels) for e in config.expect]
     exact = [METRICS[m].exact for m, _ in metrics]
-    verdicts_exact = _exact_verdicts(Model(config), [(e, m) for e, m, x in
-                                                     zip(config.expect, metrics, exact) if x])
+    verdicts_exact = _exact_verdicts(config, [(e, m) for e, m, x in
+                                              zip(config.expect, metrics, exact) if x])
     sampled = [(e, m) for e, m, x in zip(config.expect, metrics, exact) if not x]
     if not sampled:
         return CheckResult(config, verdicts_exact, seed, 0, looks[:1], until_decided,
@@ -329,7 +329,7 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
                        time.perf_counter() - start)
 
 
-def _exact_verdicts(model: Model, claims: list) -> list[Verdict]:
+def _exact_verdicts(config: Config, claims: list) -> list[Verdict]:
     """SPEC 10's claims, judged over every failure set (``mcres guarantee``): no sampling
     error, so each bound is the exact value (confidence 1).
 
@@ -338,7 +338,8 @@ def _exact_verdicts(model: Model, claims: list) -> list[Verdict]:
     enumeration proved safe plus one and the size of the set the search found.
     """
     if not claims:
-        return []
+        return []  # most configs: no model to build for it
+    model = Model(config)
     ks = [level for (_, (metric, level)) in claims if metric == "exact_success_rate"]
     floors = [math.ceil(e.value) - 1 for (e, (metric, _)) in claims
               if metric == "min_defeating_set"]
