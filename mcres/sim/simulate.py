@@ -13,6 +13,7 @@ import pandas as pd
 
 from .. import __version__
 from ..config import Config, ConfigError
+from ..util.interrupt import deferred_interrupt
 from .accumulator import Accumulator, Point
 from .checkpoint import Checkpoint
 from .design import plan_design
@@ -107,11 +108,14 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         if saver is not None and time.monotonic() - last_save >= checkpoint_every:
             saver.save(points)
             last_save = time.monotonic()
+        interrupt.check()
 
     start = time.perf_counter()
     try:
-        for k, point in enumerate(points):
-            simulator.run_point(k, config.run.trials, config.run.seed, after_chunk, acc=point.acc)
+        with deferred_interrupt() as interrupt:
+            for k, point in enumerate(points):
+                simulator.run_point(k, config.run.trials, config.run.seed, after_chunk,
+                                    acc=point.acc)
     except KeyboardInterrupt:
         if saver is not None:
             saver.save(points)
