@@ -45,8 +45,9 @@ class Strategy:
     batch_positions: int = 8192  # about 32 UH trials: their grids stay in cache
     #: (classes, pool rows) of the arrival tables' fixed-shape view that the chunk program
     #: reads (:class:`~mcres.transits.classes.ClassTables`); what lies past it is looked up
-    #: in the whole tables on the host's side.
-    arrival_view: tuple[int, int] = (64, 4096)
+    #: in the whole tables on the host's side. None: sized from the config
+    #: (:func:`~mcres.transits.classes.view_for`).
+    arrival_view: tuple[int, int] | None = None
 
     @classmethod
     def choose(cls, tables: Tables, backend: str | None = None) -> "Strategy":

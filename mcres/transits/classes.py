@@ -31,6 +31,11 @@ from .motion import Motion, arrivals, break_off
 #: Bits of one offset coordinate in a class code (offsets stay below 5 * 2^(L-1) <= 640).
 _COORD_BITS = 12
 
+#: The most pool rows and classes of the view sized from a config (:func:`view_for`): 32,768
+#: rows hold every row the UH main job (10,000 trials at each of 20 points) meets, at 94 MB.
+VIEW_ROWS = 32768
+VIEW_CLASSES = 4096
+
 
 def quarter_turn(dx, dy):
     """The quarter turn ``q`` and positive offset ``(cx, cy)`` with ``(dx, dy) = R^q (cx, cy)``.
@@ -142,6 +147,18 @@ def distinct_first(codes: jax.Array, level: int) -> tuple[jax.Array, jax.Array, 
     return distinct, count, first.sum()
 
 
+def view_for(motion: Motion, levels: int) -> tuple[int, int]:
+    """The (classes, pool rows) of the fixed-shape view the Monte-Carlo program reads, sized
+    once from what the config can need: every class its levels can hold (see
+    :func:`offset_width`) and all their rows, up to :data:`VIEW_CLASSES` and
+    :data:`VIEW_ROWS`. A view that the tables outgrow mid-run would leave the movers past it
+    to a lookup in the whole tables, one program compiled per size they grow through (13 s
+    of a cold UH run did that); sized once, a run compiles the chunk program and that lookup
+    once each, and a rerun finds both in the compilation cache."""
+    classes = sum(offset_width(level) ** 2 for level in range(2, max(levels, 2) + 1))
+    return min(classes, VIEW_CLASSES), min(classes * len(motion.row_phases), VIEW_ROWS)
+
+
 class ClassTables:
     """Arrival rows of the (class, failure phase) pairs met so far, filled on demand (host),
     with a device copy.
@@ -155,10 +172,11 @@ class ClassTables:
     phase, so results do not depend on the order rows are met in.
     """
 
-    def __init__(self, motion: Motion, levels: int, view: tuple[int, int] = (64, 4096)):
-        # (classes, pool rows) of the view the Monte-Carlo program reads: the tables start at
-        # this size and only grow, so the view keeps its shape and the program compiles once.
-        self.view = view
+    def __init__(self, motion: Motion, levels: int, view: tuple[int, int] | None = None):
+        # (classes, pool rows) of the view the Monte-Carlo program reads (default: sized from
+        # the config, :func:`view_for`): the tables start at this size and only grow, so the
+        # view keeps its shape and the program compiles once.
+        self.view = view_for(motion, levels) if view is None else tuple(view)
         self.motion = motion
         self.width = offset_width(max(levels, 2))  # the widest level's (see offset_width)
         self.lookup = np.full((max(levels - 1, 1), self.width, self.width), -1, np.int32)
@@ -200,13 +218,15 @@ class ClassTables:
         codes = np.asarray(codes).reshape(len(row_base), -1)
         rows = self.row_of(codes, np.asarray(row_base)[:, None])
         pairs = np.unique((codes.astype(np.int64) << 16 | rows)[codes >= 0])
-        todo = []
+        # A dict, not a list: codes of one class with different quarter turns can need the
+        # same row (built twice over before, 15 % of the rows of the UH main job).
+        todo = {}
         for pair in pairs.tolist():
             c, row = self._class(pair >> 16), pair & 0xFFFF
             if self.index[c, row] < 0:
-                todo.append((c, row))
+                todo[c, row] = None
         if todo:
-            c, row = np.asarray(todo).T
+            c, row = np.asarray(list(todo)).T
             level, _, cx, cy = decode(np.asarray(self.codes)[c])
             offset = np.stack([cx, cy], axis=1) * self.motion.leaf_side / 2
             start = break_off(self.motion, self.motion.row_phases[row])
@@ -214,10 +234,15 @@ class ClassTables:
             while first + len(todo) > len(self.pool):
                 self.pool = np.concatenate([self.pool, np.zeros_like(self.pool)])
             slots = first + np.arange(len(todo))
-            for lv in np.unique(level):
-                at = level == lv
-                T, _, _ = arrivals(self.motion, start[at], offset[at], lv,
-                                   turns=self.motion.turns(int(lv)))
+            # One call per number of turns searched, not per level: the items of a call go in
+            # batches of one fixed size, so each level's own call padded its last batch (on
+            # UH every level searches 4 turns: one call, a third fewer padded rows). An
+            # item's values do not depend on the other items of its batch.
+            turns = np.asarray([self.motion.turns(int(lv)) for lv in level])
+            for n_turns in np.unique(turns):
+                at = turns == n_turns
+                T, _, _ = arrivals(self.motion, start[at], offset[at], level[at],
+                                   turns=int(n_turns))
                 self.pool[slots[at]] = np.concatenate([T, T], axis=1)
             self.index[c, row] = slots
             self.rows_built += len(todo)

@@ -42,13 +42,15 @@ from .style import (
                      LEVEL_COLOURS,
                      MAIN_PARAM,
                      PARAM_LABELS,
+                     SIZE_ONLY,
                      STYLE,
+                     figure_size,
                      level_colour,
                      setting_label,
 )
 
-__all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "STYLE", "FlightPaths",
-           "comms_range", "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "flight_paths",
+__all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "SIZE_ONLY", "STYLE", "FlightPaths",
+           "comms_range", "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "figure_size", "flight_paths",
            "level_colour", "level_distribution", "longest_flight", "qoc_distribution",
            "recovery_time_distribution", "resilience_curves", "scenario_panels", "setting_label",
            "subset", "survival_curve", "transition_detail", "transition_paths"]

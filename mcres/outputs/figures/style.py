@@ -94,9 +94,33 @@ def setting_label(params: dict) -> str:
     return ", ".join(parts)
 
 
+#: Passed as ``fig`` to a figure function: it stops where it would make its figure and
+#: :func:`figure_size` returns the size it chose (the report sizes each page before drawing
+#: the figure into it, and building every figure twice for that was a tenth of the report).
+SIZE_ONLY = object()
+
+
+class _Sized(Exception):
+    def __init__(self, size: tuple[float, float]):
+        super().__init__(size)
+        self.size = size
+
+
+def figure_size(draw) -> tuple[float, float]:
+    """The size (inches) that ``draw(fig)``, a figure function of one argument, gives its
+    figure, without building it."""
+    try:
+        fig = draw(SIZE_ONLY)
+    except _Sized as sized:
+        return sized.size
+    return tuple(fig.get_size_inches())  # a figure made without :func:`_figure`
+
+
 def _figure(width: float, height: float, fig: FigureBase | None) -> FigureBase:
     """A new figure of the given size (inches), or ``fig`` when the caller gives one (the
     report draws each figure into a subfigure of a PDF page, under its heading)."""
+    if fig is SIZE_ONLY:
+        raise _Sized((width, height))
     if fig is not None:
         return fig
     # Constrained layout keeps titles, colour bars and outside legends from overlapping.

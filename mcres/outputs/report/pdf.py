@@ -71,8 +71,8 @@ def _figure_page(spec: FigureSpec, number: int) -> tuple[Figure, SubFigure]:
     """The figure's PDF page, laid out and frozen: its heading above it and its caption
     below, the figure drawn into a subfigure between them so that its own legends and titles
     keep their places. Returns the page and that subfigure."""
-    # The figure functions choose their sizes; building one (without drawing) tells it.
-    width, height = spec.draw(None).get_size_inches()
+    # The figure functions choose their sizes; asked for the size only, one stops there.
+    width, height = figures.figure_size(spec.draw)
     lines = textwrap.wrap(spec.caption, width=int(width * 15))
     head, foot = 0.45, 0.22 + 0.16 * len(lines)
     page = Figure(figsize=(width, head + height + foot), layout="constrained")
