@@ -32,6 +32,7 @@ from .paths import (
                      FlightPaths,
                      deployment_paths,
                      flight_paths,
+                     flight_paths_of,
                      longest_flight,
                      subset,
                      transition_detail,
@@ -50,7 +51,7 @@ from .style import (
 )
 
 __all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "SIZE_ONLY", "STYLE", "FlightPaths",
-           "comms_range", "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "figure_size", "flight_paths",
+           "comms_range", "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "figure_size", "flight_paths", "flight_paths_of",
            "level_colour", "level_distribution", "longest_flight", "qoc_distribution",
            "recovery_time_distribution", "resilience_curves", "scenario_panels", "setting_label",
            "subset", "survival_curve", "transition_detail", "transition_paths"]

@@ -66,6 +66,14 @@ class FlightPaths:
     helix_turns: np.ndarray  # (F,)
     climb_angle: np.ndarray  # (F,) radians
 
+    def rows(self, start: int, stop: int) -> "FlightPaths":
+        """Flights ``start .. stop - 1``: the report samples every path it draws in one
+        :func:`flight_paths` call and hands each figure its share."""
+        cut = slice(start, stop)
+        return FlightPaths(self.flights[cut], self.poses[cut], self.pieces[cut], self.word[cut],
+                           self.case[cut], self.radius[cut], self.helix_turns[cut],
+                           self.climb_angle[cut])
+
 
 @functools.partial(jax.jit, static_argnames="n")
 def _sample_paths(q0, q1, radius, climb, *, n):
@@ -109,6 +117,22 @@ def flight_paths(motion: Motion, flights: list, samples: int = PATH_SAMPLES) -> 
     return FlightPaths(list(flights), poses, pieces, [WORDS[int(w)] for w in cat("word")],
                        [CASES[int(c)] for c in cat("case")], radius, cat("helix_turns"),
                        cat("climb_angle").astype(float))
+
+
+def flight_paths_of(motion: Motion, parts: list[list],
+                    samples: int = PATH_SAMPLES) -> list[FlightPaths | None]:
+    """:func:`flight_paths` of several lists of flights in one call, each exactly as it
+    would be alone (None for an empty list): every list starts a batch and is padded as
+    :func:`flight_paths` pads its last one, so each batch is the one it would have been."""
+    every = []
+    for part in parts:
+        every += list(part) + list(part[-1:]) * (-len(part) % _PATH_BATCH)
+    sampled = flight_paths(motion, every, samples)
+    out, start = [], 0
+    for part in parts:
+        out.append(sampled.rows(start, start + len(part)) if part else None)
+        start += len(part) + (-len(part) % _PATH_BATCH)
+    return out
 
 
 def subset(count: int, limit: int | None = None) -> np.ndarray:
@@ -236,16 +260,18 @@ def _piece_runs(paths: FlightPaths, row: int):
 
 @_styled
 def transition_detail(motion: Motion, flights: Flights, uav: int | None = None,
-                      fig: FigureBase | None = None) -> FigureBase:
+                      fig: FigureBase | None = None,
+                      paths: FlightPaths | None = None) -> FigureBase:
     """One transition with its pieces marked (the paper's Fig. 2): in plan view and as altitude
     against horizontal distance flown. ``uav``: whose flight (default: the latest to arrive,
     :func:`longest_flight`). Marks break-off and join-in, the helix turns, extra arc and
     Dubins segments (:data:`PIECES`), the destination circle and the slot the UAV joins: it
     sits at the level's phase reference ``psi_l`` at ``t = 0`` and moves with the level until
-    the arrival."""
+    the arrival. ``paths``: that flight's sampled path, if already sampled."""
     flight = (longest_flight(flights) if uav is None
               else next(f for f in flights.flights if f.uav == uav))
-    paths = flight_paths(motion, [flight])
+    if paths is None:
+        paths = flight_paths(motion, [flight])
     s = np.linspace(0.0, paths.pieces[0].sum(), len(paths.poses[0]))
     centre = _circle_centre(flight.join_in, motion.radius[flight.level - 1])
     fig = _figure(11.0, 5.8, fig)
@@ -370,10 +396,12 @@ def _altitude_profile(ax, flight: Flight, paths: FlightPaths, s: np.ndarray) -> 
 
 @_styled
 def deployment_paths(packing: Packing, motion: Motion, deployment: Flights, base: Base,
-                     paths: FlightPaths | None = None, fig: FigureBase | None = None) -> FigureBase:
+                     paths: FlightPaths | None = None, fig: FigureBase | None = None,
+                     last_path: FlightPaths | None = None) -> FigureBase:
     """The initial deployment in plan view: the ground tracks from the base to every level-1
     circle (at most :data:`MAX_PATHS`, evenly spaced by UAV id, when ``paths`` is not given),
-    coloured by arrival time, the last to arrive outlined."""
+    coloured by arrival time, the last to arrive outlined (``last_path``: its sampled path,
+    if already sampled)."""
     flights = deployment.flights
     if paths is None:
         paths = flight_paths(motion, [flights[i] for i in subset(len(flights))])
@@ -392,7 +420,8 @@ def deployment_paths(packing: Packing, motion: Motion, deployment: Flights, base
     bar = fig.colorbar(tracks, ax=ax, shrink=0.7, pad=0.02)
     bar.set_label("arrival on its circle (s)")
     last = longest_flight(deployment)
-    last_path = flight_paths(motion, [last])
+    if last_path is None:
+        last_path = flight_paths(motion, [last])
     ax.plot(*last_path.poses[0, :, :2].T, color="black", lw=2.6, zorder=5)
     ax.plot(*last_path.poses[0, :, :2].T, color=mpl.colormaps["viridis"](1.0), lw=1.2, zorder=5)
     handles.append(Line2D([], [], color="black", lw=2.2,

@@ -29,6 +29,7 @@ from ..folder import SavedRun, load_saved_run
 from .captions import figure_specs
 from .design import coverage_figure, design_figure, design_table
 from .example import Transits, example_scenario, transits
+from .parallel import Background
 from .pdf import PDF_METADATA, RC, _figure_page, _png_data_uri, _TextPages
 from .tables import (
     flights_table,
@@ -107,7 +108,15 @@ def write_report(run_dir: Path) -> list[Path]:
     summary = verdict(run, transit)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
-    rendered: list[dict] = []
+
+    def png(index: int) -> str:
+        with mpl.rc_context(RC):
+            return _png_data_uri(*_figure_page(specs[index], index + 1))
+
+    # The PNGs in a second process while this one writes the PDF (started before the PDF
+    # is opened, so the child holds no handle on it); alone, each page serves both.
+    background = Background(png, len(specs))
+    srcs: list[str] = []
 
     def write_pdf(path: Path) -> None:
         with mpl.rc_context(RC), PdfPages(path, metadata=PDF_METADATA) as pdf:
@@ -119,14 +128,17 @@ def write_report(run_dir: Path) -> list[Path]:
             pages.flush()
             for number, spec in enumerate(specs, start=1):
                 page, body = _figure_page(spec, number)
-                rendered.append({"id": spec.id, "number": number, "title": spec.title,
-                                 "caption": spec.caption, "src": _png_data_uri(page, body)})
+                if not background.running:
+                    srcs.append(_png_data_uri(page, body))
                 pdf.savefig(page)
             for table in back:
                 pages.table(table)
             pages.flush()
 
     def write_html(path: Path) -> None:
+        rendered = [{"id": spec.id, "number": number, "title": spec.title,
+                     "caption": spec.caption, "src": src}
+                    for number, (spec, src) in enumerate(zip(specs, srcs), start=1)]
         html = _template().render(
             title=title, version=__version__, verdict=summary, front=front,
             headline=headline, back=back,
@@ -135,6 +147,10 @@ def write_report(run_dir: Path) -> list[Path]:
         )
         path.write_text(html, encoding="utf-8")
 
-    atomic_write(pdf_path, write_pdf)
+    try:
+        atomic_write(pdf_path, write_pdf)
+    finally:
+        if background.running:
+            srcs[:] = background.results()  # waits for the child (and reaps it on error)
     atomic_write(html_path, write_html)
     return [html_path, pdf_path]

@@ -149,11 +149,12 @@ def _add_transit_specs(specs: list[FigureSpec], run: SavedRun, transits: Transit
             f"in all." + _drawn_note(len(transits.deployment_paths.flights), len(d.flights),
                                      "paths"),
             lambda fig: figures.deployment_paths(packing, m, d, b, paths=transits.deployment_paths,
-                                                 fig=fig))))
+                                                 fig=fig,
+                                                 last_path=transits.deployment_last_path))))
     if flights.flights:
         detail = figures.longest_flight(flights)
         psi = flights.phases[detail.level]
-        drawn = figures.flight_paths(m, [detail])
+        drawn = transits.detail_path or figures.flight_paths(m, [detail])
         turns = int(drawn.helix_turns[0])
         pieces = ([f"{turns} helix turn{'s' if turns != 1 else ''} (H)"] if turns else []) + (
             ["an extra arc (E)"] if drawn.pieces[0, [1, 5]].sum() > 0 else [])
@@ -183,7 +184,8 @@ def _add_transit_specs(specs: list[FigureSpec], run: SavedRun, transits: Transit
             f"({detail.case}-altitude case). The drawn path is the shortest, of length D; the "
             f"slack v T - D ({max(detail.length - detail.min_length, 0.0):.1f} m here) is "
             f"flown off as the transitions table explains.",
-            lambda fig: figures.transition_detail(m, flights, uav=detail.uav, fig=fig))))
+            lambda fig: figures.transition_detail(m, flights, uav=detail.uav, fig=fig,
+                                                  paths=drawn))))
     later.append(("fig-qoc", FigureSpec(
         "fig-recovery-time", "Recovery time",
         f"At the headline setting ({label}): the recovery time of each trial, the latest arrival "

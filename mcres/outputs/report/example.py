@@ -45,6 +45,8 @@ class Transits:
     base: Base
     deployment: Flights | None  # None above DEPLOYMENT_MAX_UAVS
     deployment_paths: FlightPaths | None
+    detail_path: FlightPaths | None = None  # the example's last arrival (None: no movers)
+    deployment_last_path: FlightPaths | None = None  # the deployment's last arrival
 
 
 def example_scenario(model: Model) -> Example:
@@ -111,12 +113,18 @@ def transits(run: SavedRun, example: Example) -> Transits | None:
     phase = trial_phase(motion, run.config.run.seed, example.trial)
     s = example.scenario
     flights = scenario_flights(motion, model.packing, s.level, s.cell, phase)
-    drawn = [flights.flights[i] for i in figures.subset(len(flights.flights))]
     base = default_base(run.config)
-    deployment = paths = None
+    deployment = None
     if model.packing.n_leaves <= DEPLOYMENT_MAX_UAVS:
         deployment = model.deployment()
-        paths = figures.flight_paths(
-            motion, [deployment.flights[i] for i in figures.subset(len(deployment.flights))])
-    return Transits(motion, example.trial, flights, figures.flight_paths(motion, drawn), base,
-                    deployment, paths)
+    # Every path a figure draws, sampled in one call (the figures get slices of it, and
+    # draw from arrays alone): the example's drawn movers and its last, the deployment's.
+    parts = [[flights.flights[i] for i in figures.subset(len(flights.flights))],
+             [figures.longest_flight(flights)] if flights.flights else []]
+    if deployment is not None:
+        parts += [[deployment.flights[i] for i in figures.subset(len(deployment.flights))],
+                  [figures.longest_flight(deployment)]]
+    paths = figures.flight_paths_of(motion, parts) + [None, None]
+    return Transits(motion, example.trial, flights,
+                    paths[0] or figures.flight_paths(motion, []), base, deployment, paths[2],
+                    detail_path=paths[1], deployment_last_path=paths[3])
