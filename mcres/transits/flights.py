@@ -17,7 +17,7 @@ from ..config import Base
 from ..engine.failures import failure_phase_index
 from ..geometry.airplane import CASES, airplane_path
 from ..geometry.dubins import WORDS
-from ..util.arrays import pad_rows, power_of_two
+from ..util.arrays import pad_rows
 from .motion import Motion, arrivals, break_off
 
 
@@ -49,6 +49,10 @@ class Flights:
 _airplane_path = jax.jit(airplane_path)
 
 
+#: Flights per call of :data:`_airplane_path` (the last batch padded).
+PATH_ROWS = 64
+
+
 def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np.ndarray,
          uavs: list, origin_offset: np.ndarray, failure_phase: float) -> Flights:
     """Choose each level's phase reference and describe every flight (host, world frame).
@@ -78,11 +82,17 @@ def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np
                         np.mod(theta + np.pi / 2, 2 * np.pi)], axis=1)
     local_join = join_in.copy()
     local_join[:, :2] -= origin_offset
-    size = power_of_two(max(len(uavs), 8))  # few shapes, few compiles
-    path = _airplane_path(jnp.asarray(pad_rows(local, size), jnp.float32),
-                          jnp.asarray(pad_rows(local_join, size), jnp.float32),
-                          motion.turn_radius, motion.climb)
-    word, case = np.asarray(path.word)[: len(uavs)], np.asarray(path.case)[: len(uavs)]
+    # Batches of one size: one program for a scenario's movers and the deployment alike (a
+    # size per call traced and loaded the big path program twice per report).
+    word, case = [], []
+    for lo in range(0, len(uavs), PATH_ROWS):
+        hi = min(len(uavs), lo + PATH_ROWS)
+        path = _airplane_path(jnp.asarray(pad_rows(local[lo:hi], PATH_ROWS), jnp.float32),
+                              jnp.asarray(pad_rows(local_join[lo:hi], PATH_ROWS), jnp.float32),
+                              motion.turn_radius, motion.climb)
+        word.append(np.asarray(path.word)[: hi - lo])
+        case.append(np.asarray(path.case)[: hi - lo])
+    word, case = np.concatenate(word), np.concatenate(case)
     flights = [Flight(int(u), int(levels[b]), float(t[b]), float(motion.speed * t[b]), float(d[b]),
                       tuple(float(v) for v in starts[b]), tuple(float(v) for v in join_in[b]),
                       WORDS[int(word[b])], CASES[int(case[b])]) for b, u in enumerate(uavs)]
