@@ -28,8 +28,11 @@ def test_policy_defaults_and_errors(uh_config):
         with_policy(uh_config, lending="sometimes")
     with pytest.raises(ConfigError, match=r"policy\.order.*unknown key"):
         with_policy(uh_config, order=1)
-    with pytest.raises(ConfigError, match=r"policy\.selection.*not implemented"):
-        with_policy(uh_config, selection="arrival")
+    assert with_policy(uh_config, selection="arrival").policy.selection == "arrival"
+    off = uh_config.model_dump()
+    off["transitions"]["enabled"] = False
+    with pytest.raises(ConfigError, match=r"policy\.selection.*transitions\.enabled"):
+        parse_config(yaml.safe_dump({**off, "policy": {"selection": "arrival"}}))
 
 
 @pytest.mark.parametrize("name", ["uh_model", "campus_model"])
@@ -73,3 +76,127 @@ def test_explicit_default_policy_is_bit_identical(uh_config):
         rows.append(out)
     for key in rows[0]:
         np.testing.assert_array_equal(rows[0][key], rows[1][key])
+
+
+# --- selection: arrival (SPEC 10) -------------------------------------------------------------
+
+GRID = 16  # a coarse phase grid keeps the tables and the reference quick; the rule is the same
+
+
+def arrival_config(config, climb: float | None = None, failure_phase=None):
+    """``config`` under ``selection: arrival`` on a coarse phase grid; a steep ``climb`` lifts
+    the climb-limited floor under which every level-2 arrival ties (then distance decides)."""
+    doc = config.model_dump()
+    doc["policy"] = {"selection": "arrival"}
+    doc["transitions"] = {**doc["transitions"], "phase_grid": GRID, "failure_phase": failure_phase}
+    if climb is not None:
+        doc["vehicle"]["max_climb_deg"] = climb
+    return parse_config(yaml.safe_dump(doc))
+
+
+@pytest.fixture(scope="module")
+def steep_campus(campus_config):
+    from mcres.sim.model import Model
+
+    return Model(arrival_config(campus_config, climb=40.0))
+
+
+@pytest.fixture(scope="module")
+def uh_arrival(uh_config):
+    from mcres.sim.model import Model
+
+    return Model(arrival_config(uh_config, climb=40.0))
+
+
+def test_engine_arrival_keys_equal_the_references(steep_campus):
+    # The engine's dense tables (positive offsets, quarter turns by symmetry) against the
+    # reference's key, computed offset by offset in the world's orientation.
+    from mcres.transits.selection import selection_keys
+
+    model = steep_campus
+    keys = selection_keys(model.motion, model.packing.levels, model.packing.grid_shape(1))
+    rng = np.random.default_rng(4)
+    spread = set()
+    for row in (0, 3, 9):
+        key = reference.arrival_key(model.motion, 2 * np.pi * row / GRID)
+        for level in range(2, model.packing.levels + 1):
+            table = keys[level - 2]
+            W = table.shape[1] - 1
+            for dx, dy in 2 * rng.integers(-(W + 1) // 2, (W + 1) // 2, (12, 2)) + 1:
+                got = int(table[row, (dx + W) // 2, (dy + W) // 2])
+                assert got == key(level, int(dx), int(dy)), (row, level, dx, dy)
+                spread.add(got)
+    assert len(spread) > 20  # the keys tell offsets apart
+
+
+def _check_against_reference(model, failed_sets, phase):
+    key = reference.arrival_key(model.motion, phase)
+    changed = 0
+    for failed, got in zip(failed_sets, run_scenarios(model, failed_sets, phase=phase)):
+        want = reference.recover(model.packing, failed, arrival=key)
+        assert got.level == want.level and got.cell == want.cell, failed
+        assert _moves(got.moves) == _moves(want.moves), failed
+        assert got.success == want.success and got.uncovered == want.uncovered
+        changed += reference.recover(model.packing, failed).cell != want.cell
+    return changed
+
+
+def test_engine_arrival_matches_reference_fixed_phase(campus_config):
+    from mcres.sim.model import Model
+
+    model = Model(arrival_config(campus_config, climb=40.0, failure_phase=1.0))
+    changed = _check_against_reference(model, random_scenarios(model.packing.n_leaves, 60, 21),
+                                       1.0)
+    assert changed > 10, "arrival must pick other movers than nearest in these scenarios"
+
+
+def test_engine_arrival_matches_reference_on_the_phase_grid(uh_arrival):
+    # A random failure phase: the scenario's phase picks its row of the tables.
+    sets = random_scenarios(uh_arrival.packing.n_leaves, 40, seed=8)
+    assert _check_against_reference(uh_arrival, sets, 2 * np.pi * 5 / GRID) > 10
+
+
+def test_arrival_monte_carlo_matches_reference_per_trial(uh_arrival):
+    # The Monte-Carlo program (batched, levels skipped, each trial its own failure phase)
+    # against the reference at each trial's phase.
+    from mcres.sim.simulator import sample_failures
+
+    point, trials = 9, 48  # k = 50
+    sim = Simulator(uh_arrival, chunk_size=48)
+    rows, _, _ = jax.device_get(sim.chunk(jax.random.key(0), 0, trials, point))
+    masks = sample_failures(sim, range(trials), 0, point)
+    phases = set()
+    for t in range(trials):
+        row = int(rows["phase_index"][t])
+        phases.add(row)
+        key = reference.arrival_key(uh_arrival.motion, 2 * np.pi * row / GRID)
+        want = reference.recover(uh_arrival.packing, masks[t].nonzero()[0].tolist(), arrival=key)
+        assert [want.levels[lv] for lv in sorted(want.levels)] == rows["levels"][t].tolist(), t
+        assert bool(rows["success"][t]) == want.success
+        kinds = [sum(m.kind == k for m in want.moves) for k in ("promote", "lend",
+                                                                 "lender-promote")]
+        assert kinds == rows["moves"][t].tolist(), t
+    assert len(phases) > 8
+
+
+def test_arrival_changes_the_movers_and_their_times(uh_arrival):
+    # Same trials, both rules: arrival moves other UAVs (the per-trial rows differ somewhere)
+    # and, picking by arrival, it does not lose on the mean recovery time.
+    near = uh_arrival.with_policy(selection="nearest")
+    out = []
+    for model in (near, uh_arrival):
+        sim = Simulator(model, chunk_size=256)
+        rows, _, _ = jax.device_get(sim.chunk(jax.random.key(1), 0, 256, 4))  # k = 19
+        out.append({k: np.asarray(v) for k, v in rows.items()})
+    assert (out[0]["phase_index"] == out[1]["phase_index"]).all()  # common random numbers
+    assert (out[0]["recovery_ms"] != out[1]["recovery_ms"]).any()
+    assert out[1]["recovery_ms"].mean() <= out[0]["recovery_ms"].mean()
+
+
+def test_arrival_needs_transit_times(uh_model):
+    off = uh_model.config.model_copy(update={"transitions": uh_model.config.transitions.model_copy(
+        update={"enabled": False})})
+    from mcres.sim.model import Model
+
+    with pytest.raises(ConfigError, match=r"policy\.selection"):
+        Model(off).with_policy(selection="arrival")

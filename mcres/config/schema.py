@@ -193,21 +193,13 @@ class Comms(_Model):
 class Policy(_Model):
     """SPEC 10: which rule picks a mover, and whether step B (lend) runs.
 
-    ``nearest`` is rule C (centre distance). ``lending: false`` skips step B, an ablation that
+    ``nearest`` is rule C (centre distance). ``arrival`` puts the earliest in-phase arrival
+    before the distance (README, policies). ``lending: false`` skips step B, an ablation that
     measures what the neighbour loans buy.
     """
 
     selection: Literal["nearest", "arrival"] = "nearest"
     lending: bool = True
-
-    @field_validator("selection")
-    @classmethod
-    def _implemented(cls, value: str) -> str:
-        # The arrival rule needs the rules and the arrival tables to run together; until the
-        # engine and the reference implement it, say so instead of running rule C under its name.
-        if value == "arrival":
-            raise ValueError("selection 'arrival' is not implemented yet; use 'nearest'")
-        return value
 
 
 class Expectation(_Model):
@@ -355,6 +347,22 @@ class Config(_Model):
         if self.mission is not None and not self.policy.lending:
             raise _located(ConfigError("policy.lending", "false is not implemented for "
                                        "sorties (mission:) yet; drop it or the mission block"), "")
+        return self
+
+    @model_validator(mode="after")
+    def _arrival_has_times(self) -> "Config":
+        # selection: arrival ranks candidates by their transit times (SPEC 6): without them
+        # there is nothing to rank by, and a silent fallback to nearest would mislabel results.
+        if self.policy.selection != "arrival":
+            return self
+        if not self.transitions.enabled:
+            raise _located(ConfigError("policy.selection", "'arrival' needs transit times: "
+                                       "set transitions.enabled: true, or use 'nearest'"), "")
+        for block, name in ((self.mission, "sorties (mission:)"),
+                            (self.comms, "the radio model (comms:)")):
+            if block is not None:
+                raise _located(ConfigError("policy.selection", f"'arrival' is not implemented "
+                                           f"for {name} yet; use 'nearest'"), "")
         return self
 
     @model_validator(mode="after")

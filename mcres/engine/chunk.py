@@ -26,7 +26,8 @@ from .tables import Tables
 def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
               index: jax.Array, trials: jax.Array, movers=None, arrivals=None, *, fail: Callable,
               phase_grid: int = 0, random_phase: bool = False, speed: float = 0.0, mesh=None,
-              strategy: Strategy = Strategy(), lending: bool = True, by_index: bool = False):
+              strategy: Strategy = Strategy(), lending: bool = True, by_index: bool = False,
+              selection=None):
     """The trials ``index`` (those ``< trials`` count): per-trial rows and per-leaf totals.
 
     Jitted once per table shapes, failure model and chunk size; every argument but ``fail`` is
@@ -48,10 +49,12 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
     ``lending`` (the config's ``policy.lending``, SPEC 10) says whether step B runs.
     ``by_index``: ``fail`` takes the trial index instead of its key (``fail(t, ftables,
     params)``): the guarantee's enumeration of failure sets, which unranks set ``t``.
+    ``selection`` (:class:`mcres.engine.selection.Selection`, SPEC 10's ``arrival``): rule C
+    by arrival at each trial's failure phase (needs ``movers``, the transit times' options).
     """
     options = dict(fail=fail, phase_grid=phase_grid, random_phase=random_phase, strategy=strategy,
                    lending=lending, by_index=by_index)
-    args = (tables, ftables, params, key, index, trials, movers, arrivals, speed)
+    args = (tables, ftables, params, key, index, trials, movers, arrivals, speed, selection)
     if mesh is None:
         return _chunk(*args, axis=None, **options)
     P = PartitionSpec
@@ -62,13 +65,13 @@ def run_chunk(tables: Tables, ftables: FailureTables, params: dict, key: jax.Arr
         if arrivals is not None:
             timing["times"] = split
     local = jax.shard_map(partial(_chunk, axis="trials", **options), mesh=mesh,
-                          in_specs=(P(),) * 4 + (split,) + (P(),) * 4,
+                          in_specs=(P(),) * 4 + (split,) + (P(),) * 5,
                           out_specs=(split, P(), P(), timing), check_vma=False)
     return local(*args)
 
 
-def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, speed, *, fail,
-           phase_grid, random_phase, strategy, axis, lending=True, by_index=False):
+def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, speed, selection,
+           *, fail, phase_grid, random_phase, strategy, axis, lending=True, by_index=False):
     """:func:`run_chunk` on one device's trials; totals are summed over mesh ``axis``.
 
     The trials go through in batches laid out by ``strategy`` (a loop over batches, each batch
@@ -104,7 +107,10 @@ def _chunk(tables, ftables, params, key, index, trials, movers, arrivals, speed,
 
     def one_batch(args):
         index, failed, row = args
-        out = strategy.recover(tables, failed, lending)
+        if selection is None:
+            out = strategy.recover(tables, failed, lending)
+        else:  # rule C by arrival needs each trial's failure phase (its row)
+            out = strategy.recover(tables, failed, lending, selection, row)
         moved = None if movers is None else movers_of(out)
         valid = (index < trials)[:, None]
         leaf_level = out.leaf_level.reshape(step, -1)  # (step, level-1 grid positions)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 from ..geometry.packing import NEIGHBOUR_OFFSETS
 from .quadtree import _choose, _cover_minima
+from .selection import choose_arrival
 from .tables import Tables
 
 
@@ -33,17 +34,20 @@ class LendCarry(NamedTuple):
     second: jax.Array
     above: jax.Array | None = None  # from a planned state: flat quadtree-major count of the
     #                                 UAVs above each cell (None: nobody flies higher)
+    row: jax.Array | None = None  # SPEC 10's arrival: the trial's failure-phase index (None:
+    #                               nearest, whose loop is unchanged)
 
 
 def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array,
-          record: bool, above: jax.Array | None = None):
+          record: bool, above: jax.Array | None = None, choice=None):
     """Step B at ``level``: orphans in cell order borrow from the nearest neighbour with >= 2 UAVs.
 
     With ``record``, returns who was lent to each orphan, by whom, and who replaced the
     lender (flat row-major arrays); without, only the numbers of lends and lender-promotes,
     which keeps the loop's state small. ``above`` (a planned state's rules, SPEC 8): per
     level-``level`` cell, how many UAVs sit over its ancestors; they cover the lender's whole
-    block, which makes its UAVs free and can keep it covered after the loan.
+    block, which makes its UAVs free and can keep it covered after the loan. ``choice``:
+    ``(selection, row)``, rule C by arrival (:mod:`mcres.engine.selection`).
     """
     # Orphans and counts stay in quadtree-major order: the loop finds the next orphan in cell
     # order through each cell's row-major index (a table). Reordering them to row-major first
@@ -60,8 +64,11 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
     if above is not None:
         above = above.ravel()
-    carry = LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above)
-    out = _lend_loop(level, record)(tables, carry)
+    carry = LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above,
+                      None if choice is None else choice[1])
+    # The selection's tables travel beside the packing's: unbatched, never in the carry.
+    statics = tables if choice is None else (tables, choice[0])
+    out = _lend_loop(level, record)(statics, carry)
     return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
 
 
@@ -103,8 +110,21 @@ def _with_above(minima: list, above: jax.Array | None, to_quad: jax.Array, lende
     return minima if above is None else [m + above[to_quad[lender]] for m in minima]
 
 
+def _rule_c(tables: Tables, selection, row, level: int, blocks: list, minima: list,
+            ranks: list, depths: list, i, j) -> jax.Array:
+    """Rule C over the lender's block for the level-``level`` cell ``(i, j)``: by the slots'
+    distance ``ranks``, or with ``selection`` by arrival first (SPEC 10), at phase ``row``."""
+    if selection is None:
+        return _choose(blocks, minima, ranks, tables.n_ranks[level - 2], depths, tables.n)[0]
+    half = 2 ** (level - 1)  # cell (i, j)'s centre: ((2i + 1) half, (2j + 1) half) half sides
+    return choose_arrival(tables, (selection, row), level, blocks, minima, ranks, depths,
+                          (2 * i + 1) * half, (2 * j + 1) * half)[0]
+
+
 def _lend_step(tables: Tables, level: int, record: bool):
-    """``(cond, body)`` of the lending loop over a :class:`LendCarry`."""
+    """``(cond, body)`` of the lending loop over a :class:`LendCarry`; ``tables`` may be a
+    pair ``(tables, selection)``: rule C by arrival."""
+    tables, selection = tables if isinstance(tables, tuple) else (tables, None)
     L = tables.levels
     scale = 2 ** (L + 1 - level)
     rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
@@ -115,7 +135,6 @@ def _lend_step(tables: Tables, level: int, record: bool):
     index = tables.from_quad[level - 2]  # cell order of the flat quadtree-major cells
     to_quad = tables.to_quad[level - 1]
     offsets = jnp.asarray(NEIGHBOUR_OFFSETS, dtype=jnp.int32)
-    n_ranks = tables.n_ranks[level - 2]
     lend_rank = tables.lend_rank[level - 2]
     self_rank = list(tables.self_rank[level - 2])
     dtype = tables.leaf_id.dtype
@@ -147,13 +166,14 @@ def _lend_step(tables: Tables, level: int, record: bool):
         # lender's block from above (levels > `level` are empty); a planned state says who does.
         ranks = [r[k] for r in lend_rank]
         minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad, lf)
-        x1 = _choose(blocks, minima, ranks, n_ranks, depths, tables.n)[0]
+        x1 = _rule_c(tables, selection, carry.row, level, blocks, minima, ranks, depths, si, sj)
         x1 = jnp.where(has, x1, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
         # x2: if the lender is no longer covered, rule C with the lender as destination.
         minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad, lf)
         need2 = has & (minima[-1][0] < 1)
-        x2 = _choose(blocks, minima, self_rank, n_ranks, depths, tables.n)[0]
+        x2 = _rule_c(tables, selection, carry.row, level, blocks, minima, self_rank, depths,
+                     ni[k], nj[k])
         x2 = jnp.where(need2, x2, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x2), -1, blk) for blk in blocks]
         blocks[-1] = jnp.where(need2, x2, blocks[-1])
@@ -175,7 +195,7 @@ def _lend_step(tables: Tables, level: int, record: bool):
         # The next orphan, found here rather than in the loop's test (one reduction a step).
         after = jnp.where(orphan & (index > s), index, cells).min()
         return LendCarry(tuple(grids), inside, orphan, jnp.where(active, after, cells), lent,
-                         lender, second, carry.above)
+                         lender, second, carry.above, carry.row)
 
     def cond(carry):
         return carry.next < cells

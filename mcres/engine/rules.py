@@ -20,6 +20,7 @@ import jax.numpy as jnp
 
 from .lending import _lend
 from .quadtree import _block, _choose, _cover_minima, _fold, _row_major, _spread
+from .selection import Selection, choose_arrival
 from .tables import Tables
 
 
@@ -50,10 +51,14 @@ class Trace(NamedTuple):
     lender_promoted: tuple  # per level l >= 2: (H_l W_l,) id moved over the lender, -1
 
 
-def _pick(tables: Tables, below: list, minima: list, covered: jax.Array, level: int):
+def _pick(tables: Tables, below: list, minima: list, covered: jax.Array, level: int,
+          choice=None):
     """Rule C in every level-``level`` cell that is not ``covered`` and has UAVs below it
     (grids ``below``, their cover ``minima``): the id chosen (-1 elsewhere), the grids below
-    without it, the number of UAVs inside each cell, and which cells needed one."""
+    without it, the number of UAVs inside each cell, and which cells needed one.
+
+    ``choice``: ``(selection, row)`` for SPEC 10's ``arrival`` (:mod:`.selection`), None for
+    ``nearest`` (whose program stays as it was)."""
     depths = [level - lv for lv in range(1, level)]
     inside = _fold([(o >= 0).astype(o.dtype) for o in below], depths, jnp.sum, jnp.add)
     need = ~covered & (inside > 0)
@@ -62,13 +67,18 @@ def _pick(tables: Tables, below: list, minima: list, covered: jax.Array, level: 
         r.reshape(r.shape[:-1] + (1,) * (o.ndim - d))
         for r, o, d in zip(tables.self_rank[level - 2], below, depths)
     ]
-    chosen = _choose(below, minima, ranks, tables.n_ranks[level - 2], depths, tables.n)
+    if choice is None:
+        chosen = _choose(below, minima, ranks, tables.n_ranks[level - 2], depths, tables.n)
+    else:
+        sel = choice[0]
+        chosen = choose_arrival(tables, choice, level, below, minima, ranks, depths,
+                                sel.centre_x[level - 2], sel.centre_y[level - 2])
     chosen = jnp.where(need, chosen, -1)
     moved = [jnp.where((o >= 0) & (o == _spread(chosen, d)), -1, o) for o, d in zip(below, depths)]
     return chosen, moved, inside, need
 
 
-def _promote(tables: Tables, occupant: list, level: int):
+def _promote(tables: Tables, occupant: list, level: int, choice=None):
     """Step A at ``level``: every uncovered cell with UAVs inside takes one of them (rule C).
 
     Returns the new state, the id promoted over each cell (-1), the orphans left for step B
@@ -77,7 +87,7 @@ def _promote(tables: Tables, occupant: list, level: int):
     below = occupant[: level - 1]
     minima = _cover_minima(below, tables.exists, level - 1)
     covered = _block(minima[-1], 1, jnp.min) >= 1  # nothing sits on `level` yet
-    chosen, moved, inside, _ = _pick(tables, below, minima, covered, level)
+    chosen, moved, inside, _ = _pick(tables, below, minima, covered, level, choice)
     occupant = moved + [chosen] + occupant[level:]
     # A promotion stays inside its cell, so the counts hold after step A, and the cells left
     # uncovered are exactly those with nobody inside: the orphans of step B.
@@ -85,26 +95,29 @@ def _promote(tables: Tables, occupant: list, level: int):
     return occupant, chosen, orphan, inside
 
 
-def recover(tables: Tables, failed: jax.Array, trace: bool = True,
-            lending: bool = True) -> tuple[Outcome, Trace | None]:
+def recover(tables: Tables, failed: jax.Array, trace: bool = True, lending: bool = True,
+            selection: Selection | None = None, row=0) -> tuple[Outcome, Trace | None]:
     """Apply SPEC 3 to one scenario; ``failed`` is a bool mask over UAV ids, shape (n,).
 
     ``trace=False`` skips the per-move records and returns no Trace. The Monte Carlo runs
     batches through :func:`recover_batch` instead (same results, levels skipped per batch).
-    ``lending=False`` (static) skips step B: SPEC 10's ablation.
+    ``lending=False`` (static) skips step B: SPEC 10's ablation. ``selection`` (SPEC 10's
+    ``arrival``, :mod:`.selection`): rule C by arrival at failure-phase index ``row``.
     """
-    return _recover(tables, failed, trace, lending)
+    choice = None if selection is None else (selection, row)
+    return _recover(tables, failed, trace, lending, choice=choice)
 
 
 def _recover(tables: Tables, failed: jax.Array, trace: bool, lending: bool = True,
-             occupant: list | None = None, promote=None) -> tuple[Outcome, Trace | None]:
+             occupant: list | None = None, promote=None,
+             choice=None) -> tuple[Outcome, Trace | None]:
     """:func:`recover` itself; from the grids ``occupant`` (failed UAVs removed) and with
     step A ``promote`` instead when given (:func:`mcres.engine.state.recover_state`)."""
     if occupant is None:
         occupant = _start(tables, failed)
     records = []
     for level in range(2, tables.levels + 1):
-        occupant, record = _level(tables, occupant, level, trace, lending, promote)
+        occupant, record = _level(tables, occupant, level, trace, lending, promote, choice)
         records.append(record)
     if not trace:
         return _finish(tables, failed, occupant, jnp.stack([sum(r) for r in zip(*records)])
@@ -139,8 +152,10 @@ class _Batch(NamedTuple):
     leaf_levels: jax.Array | None = None
 
 
-def recover_batch(tables: Tables, failed: jax.Array, lending: bool = True) -> Outcome:
-    """:func:`recover` untraced over a batch ``failed`` (B, n), a level at a time.
+def recover_batch(tables: Tables, failed: jax.Array, lending: bool = True,
+                  selection: Selection | None = None, rows=None) -> Outcome:
+    """:func:`recover` untraced over a batch ``failed`` (B, n), a level at a time; with
+    ``selection``, rule C by arrival at each trial's failure-phase index ``rows`` (B,).
 
     Once every deployed leaf of every trial in the batch is covered, the levels above have
     nothing to do (no cell needs a promotion, none is an orphan), so the batch skips them: at
@@ -163,8 +178,12 @@ def recover_batch(tables: Tables, failed: jax.Array, lending: bool = True) -> Ou
             return state if state.leaf_levels is not None else with_leaf_levels(state)
 
         def run(state: _Batch) -> _Batch:
-            grids, counts = jax.vmap(lambda g: _level(tables, g, level, False, lending))(
-                state.grids)
+            if selection is None:
+                grids, counts = jax.vmap(lambda g: _level(tables, g, level, False, lending))(
+                    state.grids)
+            else:
+                grids, counts = jax.vmap(lambda g, r: _level(
+                    tables, g, level, False, lending, choice=(selection, r)))(state.grids, rows)
             return from_level(level + 1, with_leaf_levels(
                 _Batch(grids, state.moves + jnp.stack(counts, axis=-1))))
 
@@ -202,21 +221,22 @@ def _uncovered(tables: Tables, level: int, occupant: list) -> jax.Array:
 
 
 def _level(tables: Tables, occupant: list, level: int, trace: bool, lending: bool = True,
-           promote=None):
+           promote=None, choice=None):
     """Steps A and B at ``level``: the new grids and what they did (records with ``trace``,
     else the numbers of promotes, lends and lender-promotes). Without ``lending``, step B
     does nothing: no loans, the records empty.
 
     ``promote`` replaces step A (:func:`mcres.engine.state._promote_planned`, for a planned
-    state with UAVs above level 1); it also returns the counts of UAVs above each cell."""
+    state with UAVs above level 1); it also returns the counts of UAVs above each cell.
+    ``choice``: rule C by arrival (see :func:`_pick`)."""
     if promote is None:
-        occupant, chosen, orphan, inside = _promote(tables, occupant, level)
+        occupant, chosen, orphan, inside = _promote(tables, occupant, level, choice)
         above = None
     else:
         occupant, chosen, orphan, inside, above = promote(tables, occupant, level)
     if lending:
         occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace,
-                                              above)
+                                              above, choice)
     elif trace:
         x1 = x2 = jnp.full((orphan.size,), -1, occupant[0].dtype)
         lender_cell = jnp.full((orphan.size,), -1, jnp.int32)

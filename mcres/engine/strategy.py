@@ -61,13 +61,20 @@ class Strategy:
         want = max(self.lanes, self.batch_positions // tables.exists[0].size)
         return math.gcd(size, 1 << (want.bit_length() - 1))
 
-    def recover(self, tables: Tables, failed: jax.Array, lending: bool = True) -> Outcome:
+    def recover(self, tables: Tables, failed: jax.Array, lending: bool = True,
+                selection=None, rows=None) -> Outcome:
         """The rules over a batch ``failed`` (B, n), laid out as this strategy says;
-        ``lending``: whether step B runs (the policy's, SPEC 10)."""
+        ``lending``: whether step B runs (the policy's, SPEC 10); ``selection``: rule C by
+        arrival at the trials' failure-phase indices ``rows`` (B,) (SPEC 10)."""
         if not self.mapped:
-            return recover_batch(tables, failed, lending)
+            return recover_batch(tables, failed, lending, selection, rows)
         size = failed.shape[0]
         lanes = math.gcd(size, self.lanes)
-        steps = failed.reshape((lanes, size // lanes) + failed.shape[1:]).swapaxes(0, 1)
-        out = jax.lax.map(functools.partial(recover_batch, tables, lending=lending), steps)
+        split = lambda x: x.reshape((lanes, size // lanes) + x.shape[1:]).swapaxes(0, 1)  # noqa: E731
+        if selection is None:
+            out = jax.lax.map(functools.partial(recover_batch, tables, lending=lending),
+                              split(failed))
+        else:
+            out = jax.lax.map(lambda a: recover_batch(tables, a[0], lending, selection, a[1]),
+                              (split(failed), split(rows)))
         return jax.tree.map(lambda x: x.swapaxes(0, 1).reshape((size,) + x.shape[2:]), out)

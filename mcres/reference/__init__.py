@@ -2,8 +2,9 @@
 the engine, which the tests hold to it."""
 
 from .rules import Move, Outcome, recover
+from .selection import arrival_key
 from .transits import Transit, Transits, earliest_arrivals, transits
 
-__all__ = ["Move", "Outcome", "Transit", "Transits", "earliest_arrivals", "recover", "transits"]
+__all__ = ["Move", "Outcome", "arrival_key", "Transit", "Transits", "earliest_arrivals", "recover", "transits"]
 
 

@@ -165,29 +165,37 @@ class Fleet:
         self.cell[u] = cell
 
 
-def rule_c(fleet: Fleet, candidates: list[int], level: int, destination: Cell) -> int:
+def rule_c(fleet: Fleet, candidates: list[int], level: int, destination: Cell,
+           arrival=None) -> int:
     """Rule C: which of ``candidates`` moves to ``destination`` (a level-``level`` cell).
 
     Free UAVs first; then the smallest distance from the UAV's loiter centre to the
-    destination's centre; then the lowest id.
+    destination's centre; then the lowest id. With ``arrival`` (SPEC 10's ``selection:
+    arrival``, a key as :func:`mcres.reference.selection.arrival_key` makes), the earliest
+    arrival comes before the distance: flown from the UAV's own leaf (its break-off pose at
+    t = 0, wherever the rules have put it since).
     """
     target = centre(level, destination)
 
-    def preference(u: int) -> tuple[bool, int, int]:
+    def preference(u: int) -> tuple[bool, int, int, int]:
         # False sorts before True, so "not free" puts the free UAVs first.
-        return (not fleet.is_free(u), squared_distance(fleet.loiter_centre(u), target), u)
+        first = 0
+        if arrival is not None:
+            leaf = centre(1, fleet.leaves[u])
+            first = arrival(level, target[0] - leaf[0], target[1] - leaf[1])
+        return (not fleet.is_free(u), first, squared_distance(fleet.loiter_centre(u), target), u)
 
     return min(candidates, key=preference)
 
 
-def promote(fleet: Fleet, level: int) -> None:
+def promote(fleet: Fleet, level: int, arrival=None) -> None:
     """Step A: every uncovered level-``level`` cell with a UAV in it promotes one over it."""
     for cell in fleet.cells[level]:
         if fleet.is_covered(level, cell):
             continue
         inside = fleet.members(level, cell)
         if inside:
-            fleet.move(rule_c(fleet, inside, level, cell), "promote", level, cell)
+            fleet.move(rule_c(fleet, inside, level, cell, arrival), "promote", level, cell)
 
 
 def lender(fleet: Fleet, level: int, orphan: Cell) -> Cell | None:
@@ -211,7 +219,7 @@ def lender(fleet: Fleet, level: int, orphan: Cell) -> Cell | None:
     )
 
 
-def lend(fleet: Fleet, level: int) -> None:
+def lend(fleet: Fleet, level: int, arrival=None) -> None:
     """Step B: every orphan (uncovered, nobody in it) borrows a UAV from a neighbour."""
     for orphan in fleet.cells[level]:
         if fleet.is_covered(level, orphan) or fleet.members(level, orphan):
@@ -220,12 +228,12 @@ def lend(fleet: Fleet, level: int) -> None:
         if source is None:
             continue  # stays uncovered: its parent deals with it at the next level
         # The paper's x1: one UAV of the lender goes over the orphan.
-        x1 = rule_c(fleet, fleet.members(level, source), level, orphan)
+        x1 = rule_c(fleet, fleet.members(level, source), level, orphan, arrival)
         fleet.move(x1, "lend", level, orphan)
         # The paper's x2: if that left the lender with a hole, one more covers the lender.
         # The lender held two UAVs or more, so at least one is still in it.
         if not fleet.is_covered(level, source):
-            x2 = rule_c(fleet, fleet.members(level, source), level, source)
+            x2 = rule_c(fleet, fleet.members(level, source), level, source, arrival)
             fleet.move(x2, "lender-promote", level, source)
 
 
@@ -257,19 +265,21 @@ def outcome(fleet: Fleet) -> Outcome:
     )
 
 
-def recover(packing, failed, lending: bool = True) -> Outcome:
+def recover(packing, failed, lending: bool = True, arrival=None) -> Outcome:
     """Apply the recovery rules of SPEC section 3 to one failure scenario.
 
     ``packing`` needs only ``cells[0]`` (the leaves' (i, j) in UAV-id order), ``levels`` (L)
     and ``weights`` (per leaf); ``failed`` is an iterable of UAV ids. ``lending=False`` is
-    SPEC 10's ablation: step B is skipped at every level.
+    SPEC 10's ablation: step B is skipped at every level. ``arrival``: SPEC 10's
+    ``selection: arrival``, rule C by the key ``arrival(level, dx, dy)``
+    (:func:`mcres.reference.selection.arrival_key`).
     """
     fleet = Fleet(packing, failed)
     # Level 1 has no rules: the survivors simply stay over their leaves.
     for level in range(2, fleet.top + 1):
-        promote(fleet, level)
+        promote(fleet, level, arrival)
         if lending:
-            lend(fleet, level)
+            lend(fleet, level, arrival)
     return outcome(fleet)
 
 

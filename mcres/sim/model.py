@@ -56,8 +56,13 @@ class Model:
             field = ".".join(str(p) for p in ("policy", *first["loc"]))
             message = "unknown key" if first["type"] == "extra_forbidden" else first["msg"]
             raise ConfigError(field, message.removeprefix("Value error, ")) from None
+        if policy.selection == "arrival" and not self.config.timed:
+            # As the config's own check (config/schema.py): no transit times, nothing to rank.
+            raise ConfigError("policy.selection", "'arrival' needs transit times: set "
+                              "transitions.enabled: true, or use 'nearest'")
         other = copy.copy(self)
         other.__dict__.pop("recover_traced", None)
+        other.__dict__.pop("selection", None)  # the arrival tables (if built) stay shared
         other.config = self.config.model_copy(update={"policy": policy})
         return other
 
@@ -77,10 +82,48 @@ class Model:
 
     @cached_property
     def recover_traced(self):
-        """``(tables, masks (B, n)) -> (Outcome, Trace)``, batched and jitted."""
+        """``(tables, masks (B, n)[, rows (B,)]) -> (Outcome, Trace)``, batched and jitted;
+        under ``selection: arrival``, ``rows`` are the failure-phase indices (default 0, see
+        :meth:`selection_row`)."""
         lending = self.config.policy.lending
-        return jax.jit(jax.vmap(lambda tables, failed: recover(tables, failed, lending=lending),
-                                in_axes=(None, 0)))
+        selection = self.selection
+        if selection is None:
+            return jax.jit(jax.vmap(lambda tables, failed: recover(tables, failed,
+                                                                   lending=lending),
+                                    in_axes=(None, 0)))
+        run = jax.jit(jax.vmap(lambda tables, sel, failed, row: recover(
+            tables, failed, lending=lending, selection=sel, row=row), in_axes=(None, None, 0, 0)))
+
+        def traced(tables, failed, rows=None):
+            rows = np.zeros(len(failed), np.int32) if rows is None else np.asarray(rows, np.int32)
+            return run(tables, selection, failed, rows)
+        return traced
+
+    @cached_property
+    def _arrival_selection(self):
+        """SPEC 10's arrival ranks of this packing and motion, built on first use (seconds
+        with a fixed failure phase, minutes on the host for a random one: one row per
+        phase), shared by :meth:`with_policy` variants."""
+        from ..engine.selection import build_selection
+        from ..transits.selection import selection_keys
+
+        keys = selection_keys(self.motion, self.packing.levels, self.packing.grid_shape(1))
+        return build_selection(self.packing, self.tables, keys)
+
+    @cached_property
+    def selection(self):
+        """The rules' arrival ranks under ``policy.selection: arrival``; None under nearest."""
+        if self.config.policy.selection != "arrival":
+            return None
+        return self._arrival_selection
+
+    def selection_row(self, phase: float) -> int:
+        """The arrival ranks' row for level 1's phase ``phase`` at the failures: 0 with a
+        fixed ``transitions.failure_phase`` (its only row), else the nearest grid phase."""
+        if self.config.transitions.failure_phase is not None:
+            return 0
+        N = self.motion.phase_grid
+        return int(round(phase / (2 * np.pi) * N)) % N
 
     @cached_property
     def motion(self) -> Motion:

@@ -25,13 +25,18 @@ def scenarios(model: Model, failed_sets, phase: float | None = None,
     and ``flights``, each scenario's movers are timed for level 1's phase ``phase`` at the
     failures (default: the config's ``transitions.failure_phase``, else 0)."""
     masks = np.stack([model.failed_mask(s) for s in failed_sets])
-    outcome, trace = jax.device_get(model.recover_traced(model.tables, jnp.asarray(masks)))
+    if phase is None:
+        phase = model.config.transitions.failure_phase or 0.0
+    if model.selection is None:
+        traced = model.recover_traced(model.tables, jnp.asarray(masks))
+    else:  # rule C by arrival from level 1's phase at the failures
+        rows = np.full(len(masks), model.selection_row(phase), np.int32)
+        traced = model.recover_traced(model.tables, jnp.asarray(masks), rows)
+    outcome, trace = jax.device_get(traced)
     pick = lambda tree, t: jax.tree_util.tree_map(lambda a: a[t], tree)  # noqa: E731
     out = [_describe(model.packing, model.tables, masks[t], pick(outcome, t), pick(trace, t))
            for t in range(len(masks))]
     if flights and model.timed:
-        if phase is None:
-            phase = model.config.transitions.failure_phase or 0.0
         out = [replace(s, flights=scenario_flights(model.motion, model.packing, s.level, s.cell,
                                                    phase)) for s in out]
     return out

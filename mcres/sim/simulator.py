@@ -106,7 +106,8 @@ class Simulator:
         return run_chunk(self.tables, self.ftables, self.params[index], key, trial_index, limit,
                          self.movers, arrivals, fail=self.fail, mesh=self.mesh,
                          strategy=self.strategy, lending=self.model.config.policy.lending,
-                         by_index=self.by_index, **self.timing)
+                         by_index=self.by_index, selection=self.model.selection,
+                         **self.timing)
 
     def _complete(self, launched):
         """The rows of a launched chunk, with its transit times (which may wait for it)."""
