@@ -17,6 +17,9 @@ def print_result(result: dict, paths: list) -> None:
           f"{line['repeats']} x {line['trials']:,} trials after a warm-up pass, chunk "
           f"{line['chunk_size']}); reference: {reference}; compile {line['compile_s']:.2f} s, "
           f"warm-up pass {line['first_pass_s']:.2f} s")
+    if "arrival_trials_per_s" in line:
+        print(f"selection: arrival: {line['arrival_trials_per_s']:,.0f} trials/s on the same "
+              f"trials (arrival tables built in {line['arrival_tables_s']:.1f} s)")
     if result["scaling"]:
         import pandas as pd
 

@@ -200,3 +200,27 @@ def test_arrival_needs_transit_times(uh_model):
 
     with pytest.raises(ConfigError, match=r"policy\.selection"):
         Model(off).with_policy(selection="arrival")
+
+
+def test_guarantee_under_arrival_matches_the_reference():
+    # The enumeration and the defeating-set search run at one phase (here the grid's 0):
+    # every set of size 1 and 2 against the reference under arrival at that phase.
+    from test_guarantee import small_config_text
+
+    from mcres.engine.combinations import unrank_host
+    from mcres.sim.defeat import Search, smallest_defeating_set
+    from mcres.sim.guarantee import enumerate_sets, fixed_phase
+    from mcres.sim.model import Model
+
+    text = small_config_text("plus").replace("transitions: {enabled: false}\n", "")
+    model = fixed_phase(Model(arrival_config(parse_config(text), climb=40.0)))
+    key = reference.arrival_key(model.motion, 0.0)
+    for e in enumerate_sets(model, [1, 2], keep_rows=True):
+        rows = {name: np.concatenate([r[name] for r in e.rows]) for name in e.rows[0]}
+        for index in range(e.sets):
+            failed = unrank_host(index, model.packing.n_leaves, e.k)
+            want = reference.recover(model.packing, failed, arrival=key)
+            assert list(rows["levels"][index]) == [want.levels[1], want.levels[2]], failed
+            assert bool(rows["success"][index]) == want.success
+    found = smallest_defeating_set(model, Search(rounds=10, patience=5, seed=1))
+    assert reference.recover(model.packing, found.ids, arrival=key).success is False

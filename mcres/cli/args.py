@@ -148,3 +148,5 @@ def _enumeration_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--enumeration-k", type=_whole(0), default=0, metavar="K",
                    help="also time mcres guarantee's enumeration of every set of size K, in "
                         "sets per second (0: skip)")
+    p.add_argument("--arrival", action="store_true",
+                   help="also time the same trials under policy.selection: arrival (SPEC 10)")

@@ -211,7 +211,8 @@ def cmd_bench(args) -> int:
     from ..sim.benchmark import bench, main_job_seconds, write_bench
 
     result = bench(config, args.trials, args.repeats, args.chunk_size, args.reference_sample,
-                   scaling, args.dubins_pairs, _devices(args.devices), args.enumeration_k)
+                   scaling, args.dubins_pairs, _devices(args.devices), args.enumeration_k,
+                   args.arrival)
     if args.main_job:
         result["line"].update(main_job_seconds(Path(args.config), args.main_job))
     print_result(result, write_bench(result, config.name))

@@ -57,7 +57,14 @@ class Judge:
     def _program(self):
         tables, lending = self.model.tables, self.model.config.policy.lending
         strategy = Strategy.choose(tables)
-        return jax.jit(lambda masks: ~strategy.recover(tables, masks, lending).success)
+        selection = self.model.selection
+        if selection is None:
+            return jax.jit(lambda masks: ~strategy.recover(tables, masks, lending).success)
+        # selection: arrival at the guarantee's one failure phase, row 0 of the tables (the
+        # fixed phase, or phase 0 of the grid: see mcres.sim.guarantee.fixed_phase).
+        rows = jnp.zeros(self.batch, jnp.int32)
+        return jax.jit(lambda masks: ~strategy.recover(tables, masks, lending, selection,
+                                                       rows).success)
 
     def defeats(self, masks: np.ndarray) -> np.ndarray:
         out = []
