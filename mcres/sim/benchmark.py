@@ -73,8 +73,7 @@ def enumeration_rate(model: Model, k: int, repeats: int = 3, devices: list | Non
 def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None = None,
           reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
           devices: list | None = None, enumeration_k: int = 0, arrival: bool = False) -> dict:
-    """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows. ``arrival``:
-    also the same trials under ``policy.selection: arrival`` (SPEC 10), interleaved."""
+    """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
     config = config.with_run(trials=trials)  # the chunk a run of this many trials gets
     model = Model(config)
     simulator = Simulator(model, chunk_size=chunk_size, devices=devices)
@@ -90,14 +89,10 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
     transit = {}
     if simulator.classes is not None:
         # The same trials without transit times: what the transitions cost.
-        rules_config = config.model_copy(update={
-            "transitions": config.transitions.model_copy(update={"enabled": False}),
-            "policy": config.policy.model_copy(update={"selection": "nearest"})})  # no times
-        rules = Simulator(Model(rules_config), chunk_size=chunk_size, devices=devices)
+        rules = Simulator(Model(_rules_only(config)), chunk_size=chunk_size, devices=devices)
         rules.run_point(0, trials, seed)
         runs["rules"] = lambda: rules.run_point(0, trials, seed)
-    if arrival:
-        runs["arrival"], arrival_line = _arrival_run(model, trials, seed, chunk_size, devices)
+    with_arrival = _arrival_run(model, trials, seed, chunk_size, devices, runs) if arrival else None
     # Interleaved repeats: a machine whose speed drifts affects both alike.
     seconds = {name: [] for name in runs}
     for _ in range(repeats):
@@ -109,9 +104,6 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
                    "transit_classes": simulator.classes.count,
                    "transit_rows": simulator.classes.rows_built,
                    "transit_tables_s": round(simulator.classes.build_seconds, 3)}
-    if arrival:
-        transit.update(arrival_line, arrival_trials_per_s=round(
-            trials / statistics.median(seconds["arrival"]), 1))
 
     ref = None
     if reference_sample:
@@ -136,6 +128,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "compile_s": round(compile_s, 3),
         "first_pass_s": round(first_pass_s, 3),
         **transit,
+        **(with_arrival(seconds["arrival"]) if arrival else {}),
         "leaves": model.packing.n_leaves,
         "trials": trials,
         "repeats": repeats,
@@ -158,16 +151,26 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
     return {"line": line, "scaling": rows}
 
 
-def _arrival_run(model: Model, trials: int, seed: int, chunk_size, devices):
-    """The run of the same trials under ``selection: arrival`` (warmed up), and what its
-    arrival tables cost to build (once per config and motion)."""
+def _rules_only(config: Config) -> Config:
+    """``config`` without transit times (and so under ``nearest``: arrival ranks by them)."""
+    return config.model_copy(update={
+        "transitions": config.transitions.model_copy(update={"enabled": False}),
+        "policy": config.policy.model_copy(update={"selection": "nearest"})})
+
+
+def _arrival_run(model: Model, trials: int, seed: int, chunk_size, devices, runs: dict):
+    """``mcres bench --arrival``: adds to ``runs`` the same trials under ``selection:
+    arrival`` (SPEC 10, warmed up); returns ``seconds -> figures``, with what its arrival
+    tables cost to build (once per config and motion)."""
     other = model.with_policy(selection="arrival")
     t0 = time.perf_counter()
     other.selection  # noqa: B018 (built here, so that the build is timed on its own)
     tables_s = time.perf_counter() - t0
     sim = Simulator(other, chunk_size=chunk_size, devices=devices)
     sim.run_point(0, trials, seed)
-    return (lambda: sim.run_point(0, trials, seed)), {"arrival_tables_s": round(tables_s, 3)}
+    runs["arrival"] = lambda: sim.run_point(0, trials, seed)
+    return lambda seconds: {"arrival_trials_per_s": round(trials / statistics.median(seconds), 1),
+                            "arrival_tables_s": round(tables_s, 3)}
 
 
 #: Sorties timed by ``mcres bench`` on a ``mission:`` config (fewer than trials: each sortie
