@@ -177,6 +177,13 @@ def test_arrival_monte_carlo_matches_reference_per_trial(uh_arrival):
                                                                  "lender-promote")]
         assert kinds == rows["moves"][t].tolist(), t
     assert len(phases) > 8
+    # The layout big areas get on CPU (lanes mapped over the batch) gives the same rows.
+    from mcres.engine.strategy import Strategy
+
+    mapped = Simulator(uh_arrival, chunk_size=48, strategy=Strategy(mapped=True))
+    other, _, _ = jax.device_get(mapped.chunk(jax.random.key(0), 0, trials, point))
+    for name in ("levels", "moves", "success", "quality_weight", "recovery_ms"):
+        np.testing.assert_array_equal(np.asarray(other[name]), np.asarray(rows[name]), name)
 
 
 def test_arrival_changes_the_movers_and_their_times(uh_arrival):

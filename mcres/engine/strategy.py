@@ -70,7 +70,10 @@ class Strategy:
             return recover_batch(tables, failed, lending, selection, rows)
         size = failed.shape[0]
         lanes = math.gcd(size, self.lanes)
-        split = lambda x: x.reshape((lanes, size // lanes) + x.shape[1:]).swapaxes(0, 1)  # noqa: E731
+
+        def split(x):
+            return x.reshape((lanes, size // lanes) + x.shape[1:]).swapaxes(0, 1)
+
         if selection is None:
             out = jax.lax.map(functools.partial(recover_batch, tables, lending=lending),
                               split(failed))

@@ -5,6 +5,7 @@ from .rules import Move, Outcome, recover
 from .selection import arrival_key
 from .transits import Transit, Transits, earliest_arrivals, transits
 
-__all__ = ["Move", "Outcome", "arrival_key", "Transit", "Transits", "earliest_arrivals", "recover", "transits"]
+__all__ = ["Move", "Outcome", "Transit", "Transits", "arrival_key", "earliest_arrivals", "recover",
+           "transits"]
 
 

@@ -23,7 +23,9 @@ def scenarios(model: Model, failed_sets, phase: float | None = None,
               flights: bool = False) -> list[Scenario]:
     """Failed sets (lists of UAV ids) through the engine in one vmapped call; with transitions
     and ``flights``, each scenario's movers are timed for level 1's phase ``phase`` at the
-    failures (default: the config's ``transitions.failure_phase``, else 0)."""
+    failures (default: the config's ``transitions.failure_phase``, else 0). Under ``policy.
+    selection: arrival`` the rules rank movers at that phase too (the nearest grid phase
+    under a random-phase config, :meth:`Model.selection_row`)."""
     masks = np.stack([model.failed_mask(s) for s in failed_sets])
     if phase is None:
         phase = model.config.transitions.failure_phase or 0.0
