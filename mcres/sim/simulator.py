@@ -80,12 +80,15 @@ class Simulator:
             self.timing = dict(phase_grid=motion.phase_grid,
                                random_phase=motion.failure_phase is None, speed=motion.speed)
         self.tables = model.tables
+        self.selection = model.selection  # SPEC 10's arrival ranks, None under nearest
         if self.mesh is not None:
             # Every device holds its own copy of the tables, made once: arrays on one device
             # would be copied to the others at every call.
             replicated = NamedSharding(self.mesh, PartitionSpec())
             self.tables, self.ftables, self.params, self.movers = jax.device_put(
                 (self.tables, self.ftables, self.params, self.movers), replicated)
+            if self.selection is not None:
+                self.selection = jax.device_put(self.selection, replicated)
             self._replicated = replicated
 
     def save_tables(self, cache: Path) -> None:
@@ -106,7 +109,7 @@ class Simulator:
         return run_chunk(self.tables, self.ftables, self.params[index], key, trial_index, limit,
                          self.movers, arrivals, fail=self.fail, mesh=self.mesh,
                          strategy=self.strategy, lending=self.model.config.policy.lending,
-                         by_index=self.by_index, selection=self.model.selection,
+                         by_index=self.by_index, selection=self.selection,
                          **self.timing)
 
     def _complete(self, launched):
