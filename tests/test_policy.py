@@ -231,3 +231,20 @@ def test_guarantee_under_arrival_matches_the_reference():
             assert bool(rows["success"][index]) == want.success
     found = smallest_defeating_set(model, Search(rounds=10, patience=5, seed=1))
     assert reference.recover(model.packing, found.ids, arrival=key).success is False
+
+
+def test_cli_refuses_arrival_without_transitions(tmp_path, uh_config):
+    import subprocess
+    import sys
+
+    doc = uh_config.model_dump()
+    doc["transitions"]["enabled"] = False
+    doc["policy"] = {"selection": "arrival"}
+    path = tmp_path / "off.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(path), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert "policy.selection" in done.stderr and "Traceback" not in done.stderr
+    assert not out.exists()
