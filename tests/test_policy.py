@@ -248,3 +248,23 @@ def test_cli_refuses_arrival_without_transitions(tmp_path, uh_config):
     assert done.returncode == 2, done.stderr
     assert "policy.selection" in done.stderr and "Traceback" not in done.stderr
     assert not out.exists()
+
+
+def test_arrival_keys_are_cached_on_disk(tmp_path, campus_config, monkeypatch):
+    from mcres.sim.model import Model
+    from mcres.transits import selection
+
+    model = Model(arrival_config(campus_config, failure_phase=0.5))
+    args = (model.motion, model.packing.levels, model.packing.grid_shape(1))
+    built = selection.cached_selection_keys(*args, tmp_path)
+    assert list((tmp_path / "selection").glob("*.npz"))
+
+    def rebuilt(*_):
+        raise AssertionError("the keys were built again")
+
+    monkeypatch.setattr(selection, "selection_keys", rebuilt)
+    again = selection.cached_selection_keys(*args, tmp_path)
+    assert all(np.array_equal(a, b) for a, b in zip(built, again)) and len(again) == len(built)
+    other = Model(arrival_config(campus_config, failure_phase=0.7))  # another phase: other keys
+    with pytest.raises(AssertionError, match="built again"):
+        selection.cached_selection_keys(other.motion, *args[1:], tmp_path)

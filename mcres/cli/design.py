@@ -51,7 +51,7 @@ def cmd_compare(args) -> int:
                                       "configs to compare")
     configs = [load_config(c) for c in args.configs]
     _check_out(args.out)
-    _prepare_jax(args, every_core=True)
+    cache = _prepare_jax(args, every_core=True)
     from ..outputs.policies import compare_figure, print_compare, write_compare
     from ..sim.compare import compare, compare_frame, config_variants, policy_variants
 
@@ -59,7 +59,8 @@ def cmd_compare(args) -> int:
         variants = policy_variants(configs[0], args.policy)
     else:
         variants = config_variants(configs, [str(c) for c in args.configs])
-    doc = compare(variants, trials=args.trials, seed=args.seed, devices=_devices(args.devices))
+    doc = compare(variants, trials=args.trials, seed=args.seed, devices=_devices(args.devices),
+                  cache=cache)
     if args.out:
         write_compare(doc, compare_frame(doc), compare_figure(doc), args.out)
     if args.json:

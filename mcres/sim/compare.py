@@ -122,11 +122,12 @@ def _differences(a: dict, b: dict, confidence: float, seed: int) -> dict:
 
 
 def compare(variants: list[Variant], trials: int | None = None, seed: int | None = None,
-            confidence: float = 0.95, devices=None) -> dict:
-    """The document of ``mcres compare`` (``compare.json``)."""
+            confidence: float = 0.95, devices=None, cache=None) -> dict:
+    """The document of ``mcres compare`` (``compare.json``); ``cache``: a folder to take
+    arrival tables and keys from, or leave them in (:mod:`mcres.util.cache`)."""
     first = variants[0].model.config.with_run(trials=trials, seed=seed)
     trials, seed = first.run.trials, first.run.seed
-    sims = [Simulator(v.model.with_run(trials=trials, seed=seed), devices=devices)
+    sims = [Simulator(v.model.with_run(trials=trials, seed=seed), devices=devices, cache=cache)
             for v in variants]
     points = []
     for index, point in enumerate(first.failure_points()):
@@ -143,6 +144,9 @@ def compare(variants: list[Variant], trials: int | None = None, seed: int | None
                              **_differences(per[0], x, confidence, seed)}
                             for v, x in zip(variants[1:], per[1:])],
         })
+    if cache is not None:
+        for sim in sims:
+            sim.save_tables(cache)
     return {
         "config": first.name, "trials": trials, "seed": seed, "confidence": confidence,
         "variants": [{"name": v.name, "config": v.model.config.name,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 from functools import cached_property
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -62,7 +63,6 @@ class Model:
                               "transitions.enabled: true, or use 'nearest'")
         other = copy.copy(self)
         other.__dict__.pop("recover_traced", None)
-        other.__dict__.pop("selection", None)  # the arrival tables (if built) stay shared
         other.config = self.config.model_copy(update={"policy": policy})
         return other
 
@@ -99,23 +99,26 @@ class Model:
             return run(tables, selection, failed, rows)
         return traced
 
-    @cached_property
-    def _arrival_selection(self):
-        """SPEC 10's arrival ranks of this packing and motion, built on first use (seconds
-        with a fixed failure phase, minutes on the host for a random one: one row per
-        phase), shared by :meth:`with_policy` variants."""
-        from ..engine.selection import build_selection
-        from ..transits.selection import selection_keys
-
-        keys = selection_keys(self.motion, self.packing.levels, self.packing.grid_shape(1))
-        return build_selection(self.packing, self.tables, keys)
-
-    @cached_property
-    def selection(self):
-        """The rules' arrival ranks under ``policy.selection: arrival``; None under nearest."""
+    def arrival_ranks(self, cache: Path | None = None):
+        """SPEC 10's arrival ranks under ``policy.selection: arrival`` (None under nearest),
+        built on first use and shared by :meth:`with_policy` variants made after it: seconds
+        with a fixed failure phase, minutes for a random one (one row per phase). ``cache``:
+        a folder to take the keys from, or leave them in (:mod:`mcres.util.cache`)."""
         if self.config.policy.selection != "arrival":
             return None
-        return self._arrival_selection
+        if "_arrival_ranks" not in self.__dict__:
+            from ..engine.selection import build_selection
+            from ..transits.selection import cached_selection_keys
+
+            keys = cached_selection_keys(self.motion, self.packing.levels,
+                                         self.packing.grid_shape(1), cache)
+            self.__dict__["_arrival_ranks"] = build_selection(self.packing, self.tables, keys)
+        return self.__dict__["_arrival_ranks"]
+
+    @property
+    def selection(self):
+        """The rules' arrival ranks (:meth:`arrival_ranks`); None under nearest."""
+        return self.arrival_ranks()
 
     def selection_row(self, phase: float) -> int:
         """The arrival ranks' row for level 1's phase ``phase`` at the failures: 0 with a

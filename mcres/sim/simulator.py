@@ -80,7 +80,7 @@ class Simulator:
             self.timing = dict(phase_grid=motion.phase_grid,
                                random_phase=motion.failure_phase is None, speed=motion.speed)
         self.tables = model.tables
-        self.selection = model.selection  # SPEC 10's arrival ranks, None under nearest
+        self.selection = model.arrival_ranks(cache)  # SPEC 10's arrival; None: nearest
         if self.mesh is not None:
             # Every device holds its own copy of the tables, made once: arrays on one device
             # would be copied to the others at every call.

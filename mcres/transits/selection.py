@@ -22,10 +22,18 @@ have (the ``phase_grid`` values, or the fixed phase alone).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import hashlib
+import json
+import sys
+from pathlib import Path
+
 import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import pad_rows
+from ..util.files import atomic_write
 from .motion import OVERSAMPLE, Motion, _lengths, break_off
 
 #: Arrival keys are compared at this resolution, seconds (see the module docstring).
@@ -101,3 +109,41 @@ def level_keys(motion: Motion, level: int, grid: tuple[int, int]) -> np.ndarray:
 def selection_keys(motion: Motion, levels: int, grid: tuple[int, int]) -> list[np.ndarray]:
     """:func:`level_keys` of levels ``2..levels`` (index ``l - 2``)."""
     return [level_keys(motion, level, grid) for level in range(2, levels + 1)]
+
+
+def cached_selection_keys(motion: Motion, levels: int, grid: tuple[int, int],
+                          folder: Path | None) -> list[np.ndarray]:
+    """:func:`selection_keys`, taken from the cache ``folder`` when an earlier run left them
+    there (keyed by everything they depend on, the code included), else built and left."""
+    if folder is None:
+        return selection_keys(motion, levels, grid)
+    made_from = {"motion": dataclasses.asdict(motion), "levels": levels, "grid": list(grid),
+                 "resolution": RESOLUTION_S, "code": _code(), "format": 1}
+    digest = hashlib.sha256(json.dumps(made_from, sort_keys=True).encode()).hexdigest()[:24]
+    path = Path(folder) / "selection" / f"{digest}.npz"
+    names = [f"level{level}" for level in range(2, levels + 1)]
+    try:
+        with np.load(path) as saved:
+            return [saved[name] for name in names]
+    except (OSError, ValueError, KeyError):
+        pass  # none yet, or unreadable: built again
+    keys = selection_keys(motion, levels, grid)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:  # a file object: np.savez would add ".npz" to a name
+            np.savez(fh, **dict(zip(names, keys)))
+    atomic_write(path, write)
+    return keys
+
+
+@functools.cache
+def _code() -> str:
+    """A digest of the modules a key's value comes from: a change makes old keys unread."""
+    from ..geometry import airplane, dubins
+    from . import motion
+
+    digest = hashlib.sha256()
+    for module in (motion, airplane, dubins, sys.modules[__name__]):
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()[:16]
