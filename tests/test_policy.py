@@ -187,8 +187,8 @@ def test_arrival_monte_carlo_matches_reference_per_trial(uh_arrival):
 
 
 def test_arrival_changes_the_movers_and_their_times(uh_arrival):
-    # Same trials, both rules: arrival moves other UAVs (the per-trial rows differ somewhere)
-    # and, picking by arrival, it does not lose on the mean recovery time.
+    # Same trials, both rules: arrival moves other UAVs, so the per-trial times differ
+    # somewhere. (Not which is sooner: arrival is greedy per mover, README, policies.)
     near = uh_arrival.with_policy(selection="nearest")
     out = []
     for model in (near, uh_arrival):
@@ -197,7 +197,7 @@ def test_arrival_changes_the_movers_and_their_times(uh_arrival):
         out.append({k: np.asarray(v) for k, v in rows.items()})
     assert (out[0]["phase_index"] == out[1]["phase_index"]).all()  # common random numbers
     assert (out[0]["recovery_ms"] != out[1]["recovery_ms"]).any()
-    assert out[1]["recovery_ms"].mean() <= out[0]["recovery_ms"].mean()
+    assert (out[0]["n_failed"] == out[1]["n_failed"]).all()
 
 
 def test_arrival_needs_transit_times(uh_model):
