@@ -72,7 +72,7 @@ def enumeration_rate(model: Model, k: int, repeats: int = 3, devices: list | Non
 
 def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None = None,
           reference_sample: int = 200, scaling: tuple[int, ...] = (), dubins_pairs: int = 0,
-          devices: list | None = None, enumeration_k: int = 0) -> dict:
+          devices: list | None = None, enumeration_k: int = 0, arrival: bool = False) -> dict:
     """Measure; returns the JSON line of ``mcres bench`` plus the scaling rows."""
     config = config.with_run(trials=trials)  # the chunk a run of this many trials gets
     model = Model(config)
@@ -89,11 +89,10 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
     transit = {}
     if simulator.classes is not None:
         # The same trials without transit times: what the transitions cost.
-        rules_config = config.model_copy(update={
-            "transitions": config.transitions.model_copy(update={"enabled": False})})
-        rules = Simulator(Model(rules_config), chunk_size=chunk_size, devices=devices)
+        rules = Simulator(Model(_rules_only(config)), chunk_size=chunk_size, devices=devices)
         rules.run_point(0, trials, seed)
         runs["rules"] = lambda: rules.run_point(0, trials, seed)
+    with_arrival = _arrival_run(model, trials, seed, chunk_size, devices, runs) if arrival else None
     # Interleaved repeats: a machine whose speed drifts affects both alike.
     seconds = {name: [] for name in runs}
     for _ in range(repeats):
@@ -129,6 +128,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "compile_s": round(compile_s, 3),
         "first_pass_s": round(first_pass_s, 3),
         **transit,
+        **(with_arrival(seconds["arrival"]) if arrival else {}),
         "leaves": model.packing.n_leaves,
         "trials": trials,
         "repeats": repeats,
@@ -149,6 +149,28 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         line["dubins_s"] = round(seconds, 4)
         line["dubins_pairs_per_s"] = round(dubins_pairs / seconds)
     return {"line": line, "scaling": rows}
+
+
+def _rules_only(config: Config) -> Config:
+    """``config`` without transit times (and so under ``nearest``: arrival ranks by them)."""
+    return config.model_copy(update={
+        "transitions": config.transitions.model_copy(update={"enabled": False}),
+        "policy": config.policy.model_copy(update={"selection": "nearest"})})
+
+
+def _arrival_run(model: Model, trials: int, seed: int, chunk_size, devices, runs: dict):
+    """``mcres bench --arrival``: adds to ``runs`` the same trials under ``selection:
+    arrival`` (SPEC 10, warmed up); returns ``seconds -> figures``, with what its arrival
+    tables cost to build (once per config and motion)."""
+    other = model.with_policy(selection="arrival")
+    t0 = time.perf_counter()
+    other.selection  # noqa: B018 (built here, so that the build is timed on its own)
+    tables_s = time.perf_counter() - t0
+    sim = Simulator(other, chunk_size=chunk_size, devices=devices)
+    sim.run_point(0, trials, seed)
+    runs["arrival"] = lambda: sim.run_point(0, trials, seed)
+    return lambda seconds: {"arrival_trials_per_s": round(trials / statistics.median(seconds), 1),
+                            "arrival_tables_s": round(tables_s, 3)}
 
 
 #: Sorties timed by ``mcres bench`` on a ``mission:`` config (fewer than trials: each sortie

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 from functools import cached_property
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -56,6 +57,10 @@ class Model:
             field = ".".join(str(p) for p in ("policy", *first["loc"]))
             message = "unknown key" if first["type"] == "extra_forbidden" else first["msg"]
             raise ConfigError(field, message.removeprefix("Value error, ")) from None
+        if policy.selection == "arrival" and not self.config.timed:
+            # As the config's own check (config/schema.py): no transit times, nothing to rank.
+            raise ConfigError("policy.selection", "'arrival' needs transit times: set "
+                              "transitions.enabled: true, or use 'nearest'")
         other = copy.copy(self)
         other.__dict__.pop("recover_traced", None)
         other.config = self.config.model_copy(update={"policy": policy})
@@ -77,10 +82,51 @@ class Model:
 
     @cached_property
     def recover_traced(self):
-        """``(tables, masks (B, n)) -> (Outcome, Trace)``, batched and jitted."""
+        """``(tables, masks (B, n)[, rows (B,)]) -> (Outcome, Trace)``, batched and jitted;
+        under ``selection: arrival``, ``rows`` are the failure-phase indices (default 0, see
+        :meth:`selection_row`)."""
         lending = self.config.policy.lending
-        return jax.jit(jax.vmap(lambda tables, failed: recover(tables, failed, lending=lending),
-                                in_axes=(None, 0)))
+        selection = self.selection
+        if selection is None:
+            return jax.jit(jax.vmap(lambda tables, failed: recover(tables, failed,
+                                                                   lending=lending),
+                                    in_axes=(None, 0)))
+        run = jax.jit(jax.vmap(lambda tables, sel, failed, row: recover(
+            tables, failed, lending=lending, selection=sel, row=row), in_axes=(None, None, 0, 0)))
+
+        def traced(tables, failed, rows=None):
+            rows = np.zeros(len(failed), np.int32) if rows is None else np.asarray(rows, np.int32)
+            return run(tables, selection, failed, rows)
+        return traced
+
+    def arrival_ranks(self, cache: Path | None = None):
+        """SPEC 10's arrival ranks under ``policy.selection: arrival`` (None under nearest),
+        built on first use and shared by :meth:`with_policy` variants made after it: seconds
+        with a fixed failure phase, minutes for a random one (one row per phase). ``cache``:
+        a folder to take the keys from, or leave them in (:mod:`mcres.util.cache`)."""
+        if self.config.policy.selection != "arrival":
+            return None
+        if "_arrival_ranks" not in self.__dict__:
+            from ..engine.selection import build_selection
+            from ..transits.selection import cached_selection_keys
+
+            keys = cached_selection_keys(self.motion, self.packing.levels,
+                                         self.packing.grid_shape(1), cache)
+            self.__dict__["_arrival_ranks"] = build_selection(self.packing, self.tables, keys)
+        return self.__dict__["_arrival_ranks"]
+
+    @property
+    def selection(self):
+        """The rules' arrival ranks (:meth:`arrival_ranks`); None under nearest."""
+        return self.arrival_ranks()
+
+    def selection_row(self, phase: float) -> int:
+        """The arrival ranks' row for level 1's phase ``phase`` at the failures: 0 with a
+        fixed ``transitions.failure_phase`` (its only row), else the nearest grid phase."""
+        if self.config.transitions.failure_phase is not None:
+            return 0
+        N = self.motion.phase_grid
+        return int(round(phase / (2 * np.pi) * N)) % N
 
     @cached_property
     def motion(self) -> Motion:
