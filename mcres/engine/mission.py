@@ -13,8 +13,11 @@ Time integrals are kept as losses (uncovered weight, lost quality): a sortie tha
 coverage then integrates exactly to zero in float32, where the covered weight times
 seconds would round.
 
-Transits are instantaneous here: a mover is over its new cell at the event, so coverage
-and QoC over time are the planned state's, piecewise constant between events.
+Without flight tables transits are instantaneous: a mover is over its new cell at the
+event, so coverage and QoC over time are the planned state's, piecewise constant between
+events. With them (transitions on), every mover's arrival is kept (:mod:`mcres.engine.flight`)
+and the interval between two events is integrated leaf by leaf from the arrivals; each
+event's recovery time (its latest arrival minus its time) is recorded.
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .failures import FailureTables
+from . import flight as fl
+from .failures import FailureTables, failure_phase_index
+from .mission_timed import timed_sorties
 from .rules import _start
 from .state import advance_batch
 from .tables import Tables
@@ -47,6 +52,9 @@ class Sortie(NamedTuple):
     coverage_at: jax.Array  # (G,) int32 covered weight at each grid time
     quality_at: jax.Array  # (G,) int32 quality weight (x 2^(L-1)) at each grid time
     moves: jax.Array  # (3,) int32 promote, lend, lender-promote over the sortie
+    recovery: jax.Array  # (n,) float32 each event's recovery time, s, -1 past the last
+    #: event; (0,) without transit times
+    missing: jax.Array  # bool, a mover's class had no table (a bug: the host raises)
 
 
 def failure_times(key: jax.Array, batch: jax.Array, duration: jax.Array,
@@ -75,9 +83,13 @@ class _Carry(NamedTuple):
     moves: jax.Array
 
 
-def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Array) -> Sortie:
+def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Array,
+            flights: fl.FlightTables | None = None, phase: jax.Array | None = None,
+            delay: jax.Array | None = None) -> Sortie:
     """A batch of sorties whose UAVs fail at ``times`` (B, n) (s, +inf: never); ``grid``
-    (G,) the times at which coverage and quality are sampled.
+    (G,) the times at which coverage and quality are sampled. With ``flights``, movers fly
+    (:mod:`mcres.engine.mission_timed`): ``phase`` (B,) is level 1's phase index at
+    ``t = 0``, ``delay`` (B, n) an optional break-off delay per UAV (s).
 
     The event loop is one loop for the batch, as long as its busiest sortie, and a finished
     sortie's steps are masked out. Its rules run a level at a time for the whole batch,
@@ -88,6 +100,13 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
     top = total * 2 ** (tables.levels - 1)  # quality weight of the fresh fleet
     f32 = jnp.float32
     size = times.shape[0]
+    if flights is not None:
+        end = timed_sorties(tables, flights, times, duration, grid, phase, delay)
+        return Sortie(
+            n_failures=(times <= duration).sum(axis=1, dtype=jnp.int32), n_events=end.events,
+            lost=end.lost, loss_time=end.loss_time, coverage_s=end.cov_s / total,
+            qoc_s=end.qual_s / top, coverage_at=end.cov_at, quality_at=end.qual_at,
+            moves=end.moves, recovery=end.recovery, missing=end.missing)
 
     def pending(c: _Carry) -> jax.Array:
         return (~c.known & (times <= duration)).any(axis=1)
@@ -133,15 +152,19 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
         lost=end.lost, loss_time=end.loss_time,
         coverage_s=(end.cov_s + (total - end.cov).astype(f32) * tail) / total,
         qoc_s=(end.qual_s + (top - end.qual).astype(f32) * tail) / top,
-        coverage_at=end.cov_at, quality_at=end.qual_at, moves=end.moves)
+        coverage_at=end.cov_at, quality_at=end.qual_at, moves=end.moves,
+        recovery=jnp.zeros((size, 0), f32), missing=jnp.zeros(size, bool))
 
 
-@partial(jax.jit, static_argnames=("fail", "batch"))
+@partial(jax.jit, static_argnames=("fail", "batch", "random_phase"))
 def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
-                index: jax.Array, duration: jax.Array, mtbf: jax.Array, grid: jax.Array, *,
-                fail: Callable, batch: int = 512) -> Sortie:
+                index: jax.Array, duration: jax.Array, mtbf: jax.Array, grid: jax.Array,
+                flights: fl.FlightTables | None = None, phase: jax.Array | None = None, *,
+                fail: Callable, batch: int = 512, random_phase: bool = False) -> Sortie:
     """The sorties of trials ``index`` (one chunk), in batches of ``batch`` trials: a batch's
-    event loop runs only as long as its own busiest sortie."""
+    event loop runs only as long as its own busiest sortie. With ``flights``, level 1's
+    phase at ``t = 0`` is drawn per trial as in a plain run (``random_phase``) or is the
+    grid index ``phase``."""
     keys = jax.vmap(partial(jax.random.fold_in, key))(index)
     first = jax.vmap(lambda k: fail(k, ftables, params))(keys)
     times = jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
@@ -149,9 +172,18 @@ def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.A
     step = min(batch, size)
     while size % step:
         step //= 2
+    if flights is None:
+        phases = jnp.zeros(size, jnp.int32)
+    elif random_phase:
+        N = flights.table.shape[1]
+        phases = jax.vmap(lambda k: failure_phase_index(k, N))(keys).astype(jnp.int32)
+    else:
+        phases = jnp.broadcast_to(jnp.asarray(phase, jnp.int32), (size,))
 
-    def one_batch(times):
-        return sorties(tables, times, duration, grid)
+    def one_batch(args):
+        times, phases = args
+        return sorties(tables, times, duration, grid, flights, phases)
 
-    out = jax.lax.map(one_batch, times.reshape((size // step, step) + times.shape[1:]))
+    split = lambda x: x.reshape((size // step, step) + x.shape[1:])  # noqa: E731
+    out = jax.lax.map(one_batch, (split(times), split(phases)))
     return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)

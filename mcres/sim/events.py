@@ -17,7 +17,7 @@ import numpy as np
 
 from ..config import ConfigError
 from ..engine.state import recover_state, state_grids
-from ..transits.sortie import event_flights
+from ..transits.sortie import event_flights, phase_index
 from .model import Model
 from .scenario import Scenario, _describe, scenario_document
 
@@ -30,7 +30,7 @@ def run_events(model: Model, batches, phase: float | None = None,
     its moves the event's own, its ``failed`` every failure known after it. With
     transitions and ``flights``, each event's movers are flown (:mod:`mcres.transits.sortie`)
     with level 1's phase ``phase`` at ``t = 0`` (default: the config's
-    ``transitions.failure_phase``, else 0)."""
+    ``transitions.failure_phase``, else 0), rounded to the phase grid."""
     # The planned-state rules (engine/state.py) always run step B and know no radio: refuse
     # what they would silently ignore, for the API as for `mcres scenario --then`.
     if not model.config.policy.lending:
@@ -45,7 +45,9 @@ def run_events(model: Model, batches, phase: float | None = None,
     timed = flights and model.timed
     if phase is None:
         phase = model.config.transitions.failure_phase or 0.0
-    refs, arrived = {1: float(phase)}, np.zeros(n)  # phase references; when each UAV joins
+    # Phase references as grid indices (level 1's: the failure phase, rounded to the grid)
+    # and when each UAV is over its planned circle, float32 as in the engine.
+    refs, arrived = {1: phase_index(model.motion, float(phase))}, {}
     out = []
     for time, ids in batches:
         known = known.copy()
@@ -54,27 +56,20 @@ def run_events(model: Model, batches, phase: float | None = None,
         after = {u: (lv, c) for u, (lv, c) in enumerate(zip(event.level, event.cell)) if lv}
         if timed:
             movers = [(u, *where[u], *after[u]) for u in sorted(after) if after[u] != where[u]]
-            event = replace(event, flights=_fly_event(model, movers, refs, arrived, float(time)))
+            event = replace(event, flights=_fly_event(model, movers, refs, arrived, time))
         where = after
         out.append(event)
     return out
 
 
-def _fly_event(model: Model, movers: list, refs: dict, arrived: np.ndarray, time: float):
+def _fly_event(model: Model, movers: list, refs: dict, arrived: dict, time: float):
     """The flights of one event's ``movers`` ``(uav, from_level, from_cell, to_level,
     to_cell)``; ``arrived`` (when each UAV is over its planned circle) is updated."""
-    packing = model.packing
-
-    def centre(level, cell):
-        return packing.origin + (np.asarray(cell, dtype=np.float64) + 0.5) * packing.side(level)
-
+    now = np.float32(time)
     # A mover still flying breaks off when it joins its circle, else at the event.
-    legs = [(u, lv, centre(lv, c), tl, centre(tl, tc), max(time, float(arrived[u])))
+    legs = [(u, lv, c, tl, tc, max(now, arrived.get(u, np.float32(0))))
             for u, lv, c, tl, tc in movers]
-    flown = event_flights(model.motion, legs, refs, time)
-    for f in flown.flights:
-        arrived[f.uav] = time + f.arrival
-    return flown
+    return event_flights(model.motion, model.packing.origin, legs, refs, float(now), arrived)
 
 
 def from_state(model: Model, where: dict, failed) -> Scenario:

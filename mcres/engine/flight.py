@@ -1,0 +1,162 @@
+"""Transit times inside a sortie (SPEC 8 "Flights" and "Coverage at time t"), in the engine.
+
+Per trial the sortie keeps, per UAV, its planned level and cell centre (half leaf sides)
+and when it is (or will be) over that circle, and per level its phase reference as an index
+on the phase grid (-1: none yet; level 1's is the failure phase). At an event, the movers
+are the active UAVs whose planned level or cell changed; each breaks off at ``b = max(event
+time + delay, its arrival)`` from the circle it is planned on (``delay``: a per-UAV
+break-off delay, 0 here, for the relay latency of SPEC 9), at its level's phase then, and
+its arrival is a gather from the class tables of :mod:`mcres.transits.sortie_tables`. A
+level without a reference gets the one that minimises its movers' latest arrival (first on
+ties) -- an ``(n, N)`` gather, run only when some trial of the batch needs it.
+
+The host's flights (:func:`mcres.transits.sortie.event_flights`) follow the same steps in
+numpy with the same float32 quantisation, and the tests hold the two together.
+
+Coverage between events: leaf ``j`` has quality at least ``q_l`` from ``E_l(j)``, the
+earliest arrival of a UAV planned over it at a level ``<= l``, so over ``[t0, t1)`` the lost
+coverage and quality are sums of ``w_j * min(t1 - t0, max(0, E_l(j) - t0))``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .quadtree import _spread
+from .tables import Tables, quad_order
+
+
+class FlightTables(NamedTuple):
+    """The static arrays of sortie flights (a pytree)."""
+
+    table: jax.Array  # (C, N, N) float32 arrival per class, break-off row, destination phase
+    lookup: jax.Array  # (L, L, W, W) int32 class of (from, to, cx, cy), -1 none
+    rate: jax.Array  # (L,) float32 phase grid steps per second of each level
+    cell_x: tuple  # per level: quadtree-major grid of the cells' centres, half leaf sides
+    cell_y: tuple
+
+
+def build_flight_tables(packing, tables: Tables, sortie_tables) -> FlightTables:
+    """Device arrays of :class:`~mcres.transits.sortie_tables.SortieTables`."""
+    from ..transits.sortie_tables import rates
+
+    L = packing.levels
+    xs, ys = [], []
+    for lv in range(1, L + 1):
+        rows, cols = packing.grid_shape(lv)
+        s = 2 ** (lv - 1)
+        jj, ii = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+        xs.append(jnp.asarray(quad_order((2 * ii + 1) * s, L, lv, packing.roots), jnp.int32))
+        ys.append(jnp.asarray(quad_order((2 * jj + 1) * s, L, lv, packing.roots), jnp.int32))
+    return FlightTables(jnp.asarray(sortie_tables.table), jnp.asarray(sortie_tables.lookup),
+                        jnp.asarray(rates(sortie_tables.motion)), tuple(xs), tuple(ys))
+
+
+def positions(ft: FlightTables, n: int, grids: list):
+    """Per UAV its planned level (0: failed), cell centre x and y (half leaf sides)."""
+    lvl = jnp.zeros(n, jnp.int32)
+    x = jnp.zeros(n, jnp.int32)
+    y = jnp.zeros(n, jnp.int32)
+    for lv, (g, gx, gy) in enumerate(zip(grids, ft.cell_x, ft.cell_y), start=1):
+        ids = g.ravel().astype(jnp.int32)
+        at = jnp.where(ids >= 0, ids, n)  # no UAV: dropped
+        lvl = lvl.at[at].set(lv, mode="drop")
+        x = x.at[at].set(gx.ravel(), mode="drop")
+        y = y.at[at].set(gy.ravel(), mode="drop")
+    return lvl, x, y
+
+
+class Legs(NamedTuple):
+    """One trial's movers at one event (per UAV; non-movers masked)."""
+
+    mover: jax.Array  # (n,) bool
+    to: jax.Array  # (n,) int32 destination level
+    cls: jax.Array  # (n,) int32 class (-1: none, only if the tables lack one)
+    row: jax.Array  # (n,) int32 break-off row in the class frame
+    base: jax.Array  # (n,) int32 destination column offset (add the level's reference)
+    brk: jax.Array  # (n,) float32 break-off time
+
+
+def legs(ft: FlightTables, N: int, before, after, arrive, refs, now, delay) -> Legs:
+    """The movers from planned positions ``before`` to ``after`` ((level, x, y) each)."""
+    (lv0, x0, y0), (lv1, x1, y1) = before, after
+    mover = (lv1 > 0) & ((lv1 != lv0) | (x1 != x0) | (y1 != y0))
+    dx, dy = x1 - x0, y1 - y0
+    q = jnp.where((dx > 0) & (dy >= 0), 0,
+                  jnp.where((dx <= 0) & (dy > 0), 1, jnp.where((dx < 0) & (dy <= 0), 2, 3)))
+    cx = jnp.where(q == 0, dx, jnp.where(q == 1, dy, jnp.where(q == 2, -dx, -dy)))
+    cy = jnp.where(q == 0, dy, jnp.where(q == 1, -dx, jnp.where(q == 2, -dy, dx)))
+    L, W = ft.lookup.shape[0], ft.lookup.shape[2]
+    fr, to = jnp.clip(lv0 - 1, 0, L - 1), jnp.clip(lv1 - 1, 0, L - 1)
+    cls = ft.lookup[fr, to, jnp.clip(cx, 0, W - 1), jnp.clip(cy, 0, W - 1)]
+    cls = jnp.where(mover & (cx < W) & (cy < W), cls, -1)
+    brk = jnp.maximum(now + delay, arrive)
+    quarter = q * (N // 4)
+    step = lambda level: jnp.rint(brk * ft.rate[level]).astype(jnp.int32)  # noqa: E731
+    row = (refs[fr] + step(fr) - quarter) % N
+    return Legs(mover, lv1, cls, row, step(to) - quarter, brk)
+
+
+def choose_refs(ft: FlightTables, N: int, g: Legs, refs):
+    """Level references for the levels without one that this event's movers reach."""
+    cols = (jnp.arange(N)[None, :] + g.base[:, None]) % N  # (n, candidate)
+    k = jnp.maximum(g.cls, 0)
+    times = g.brk[:, None] + ft.table[k[:, None], g.row[:, None], cols]
+    for level in range(2, refs.shape[0] + 1):
+        mine = g.mover & (g.to == level)
+        latest = jnp.where(mine[:, None], times, -jnp.inf).max(axis=0)
+        least = latest.min()
+        best = jnp.where(latest == least, jnp.arange(N), N).min()
+        refs = refs.at[level - 1].set(jnp.where((refs[level - 1] < 0) & mine.any(), best,
+                                                refs[level - 1]))
+    return refs
+
+
+def arrivals(ft: FlightTables, N: int, g: Legs, refs, arrive):
+    """Every mover's arrival (the others keep theirs) and whether a class was missing."""
+    col = (refs[jnp.clip(g.to - 1, 0, refs.shape[0] - 1)] + g.base) % N
+    tau = ft.table[jnp.maximum(g.cls, 0), g.row, col]
+    return jnp.where(g.mover, g.brk + tau, arrive), (g.mover & (g.cls < 0)).any()
+
+
+def earliest(tables: Tables, grids: list, arrive) -> list:
+    """Per level ``l``, on the leaf grid: ``E_l``, the earliest arrival of a UAV planned
+    over the leaf at a level ``<= l`` (+inf: none)."""
+    n = tables.n
+    out, best = [], None
+    for lv, g in enumerate(grids, start=1):
+        here = jnp.where(g >= 0, arrive[jnp.clip(g, 0, n - 1).astype(jnp.int32)], jnp.inf)
+        here = _spread(here, lv - 1)
+        best = here if best is None else jnp.minimum(best, here)
+        out.append(best)
+    return out
+
+
+def steps(levels: int) -> list[int]:
+    """Quality weight (x 2^(L-1)) gained at each level ``l``: ``q_l - q_{l+1}``."""
+    return [2 ** (levels - lv - 1) if lv < levels else 1 for lv in range(1, levels + 1)]
+
+
+def interval(tables: Tables, E: list, t0, t1):
+    """Lost coverage and quality weight integrated over ``[t0, t1)`` (weight x s)."""
+    span = (t1 - t0).astype(jnp.float32)
+    w = tables.weight.astype(jnp.float32)
+    late = [(w * jnp.minimum(span, jnp.maximum(0.0, e - t0))).sum() for e in E]
+    quality = sum(d * x for d, x in zip(steps(tables.levels), late))
+    return late[-1], quality
+
+
+def sample(tables: Tables, E: list, at):
+    """Covered and quality weight (int32) at time ``at``."""
+    w = tables.weight
+    cov = [(w * (e <= at)).sum(dtype=jnp.int32) for e in E]
+    return cov[-1], sum(d * c for d, c in zip(steps(tables.levels), cov))
+
+
+def settle(E: list):
+    """From when the state is the planned one: the latest finite ``E``."""
+    return jnp.stack([jnp.where(jnp.isfinite(e), e, 0.0).max() for e in E]).max()

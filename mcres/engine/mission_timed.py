@@ -1,0 +1,131 @@
+"""A batch of sorties with transit times (SPEC 8): the event loop of
+:func:`mcres.engine.mission.sorties` plus every mover's flight (:mod:`mcres.engine.flight`).
+
+At an event the interval since the last one is closed first, from the state the last event
+left and its arrivals: its lost coverage and quality integrated leaf by leaf, and the
+coverage and quality at the grid times inside it (the planned values from the moment every
+mover has arrived, sampled leaf by leaf before that -- usually no grid time). Then the rules
+run and the movers fly. The last interval is closed at the sortie's end.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import flight as fl
+from .rules import _start
+from .state import advance_batch
+from .tables import Tables
+
+
+class _Carry(NamedTuple):
+    grids: list
+    known: jax.Array  # (n,)
+    t: jax.Array  # the last event's time
+    cov: jax.Array  # the planned state's covered and quality weight (int32)
+    qual: jax.Array
+    cov_s: jax.Array  # lost coverage and quality weight integrated so far, weight x s
+    qual_s: jax.Array
+    lost: jax.Array
+    loss_time: jax.Array
+    cov_at: jax.Array  # (G,)
+    qual_at: jax.Array
+    events: jax.Array
+    moves: jax.Array
+    where: tuple  # (level, x, y) per UAV, planned
+    arrive: jax.Array  # (n,) float32 when each UAV is over its planned circle
+    refs: jax.Array  # (L,) int32 phase reference per level, grid index (-1: none)
+    recovery: jax.Array  # (n,) per event, -1 past the last
+    missing: jax.Array
+
+
+def _close(tables: Tables, grid, c: _Carry, t1, grid_end):
+    """Close ``[c.t, t1)`` (one trial): its integrals, and the grid times in
+    ``[c.t, grid_end)``."""
+    E = fl.earliest(tables, c.grids, c.arrive)
+    late, lost_q = fl.interval(tables, E, c.t, t1)
+    ready = fl.settle(E)
+    inside = (grid >= c.t) & (grid < grid_end)
+    cov_at = jnp.where(inside, c.cov, c.cov_at)
+    qual_at = jnp.where(inside, c.qual, c.qual_at)
+    lo = jnp.searchsorted(grid, c.t, side="left")
+    hi = jnp.searchsorted(grid, jnp.minimum(grid_end, ready), side="left")
+
+    def exact(k, acc):
+        cov, qual = fl.sample(tables, E, grid[k])
+        return acc[0].at[k].set(cov), acc[1].at[k].set(qual)
+
+    cov_at, qual_at = jax.lax.fori_loop(lo, jnp.maximum(lo, hi), exact, (cov_at, qual_at))
+    return c._replace(cov_s=c.cov_s + late, qual_s=c.qual_s + lost_q, cov_at=cov_at,
+                      qual_at=qual_at)
+
+
+def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, moved) -> _Carry:
+    """One trial's state after its event at ``now``."""
+    latest = jnp.where(moved, arrive - now, 0.0).max(initial=0.0)
+    return c._replace(
+        grids=grids, t=now, cov=out.covered_weight, qual=out.quality_weight,
+        lost=c.lost | ~out.success,
+        loss_time=jnp.where(~out.success & ~c.lost, now, c.loss_time),
+        events=c.events + 1, moves=c.moves + out.moves, where=where, arrive=arrive,
+        refs=refs, recovery=c.recovery.at[c.events].set(latest, mode="drop"),
+        missing=c.missing | missing)
+
+
+def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, phase,
+                  delay=None):
+    """:func:`mcres.engine.mission.sorties` with flights; ``phase`` (B,) level 1's phase
+    index at ``t = 0`` per trial, ``delay`` (B, n) an optional break-off delay (s) per UAV
+    added to every event time (0: none)."""
+    n, total, L = tables.n, tables.total_weight, tables.levels
+    top = total * 2 ** (L - 1)
+    N = ft.table.shape[1]
+    f32 = jnp.float32
+    size = times.shape[0]
+    if delay is None:
+        delay = jnp.zeros(times.shape, f32)
+
+    def pending(c):
+        return (~c.known & (times <= duration)).any(axis=1)
+
+    def event(c: _Carry) -> _Carry:
+        go = pending(c)
+        now = jnp.where(c.known, jnp.inf, times).min(axis=1)
+        known = c.known | ((times == now[:, None]) & go[:, None])
+        closed = jax.vmap(lambda c, t: _close(tables, grid, c, t, t))(c, now)
+        grids, out = advance_batch(tables, c.grids, known)
+        where = jax.vmap(lambda g: fl.positions(ft, n, g))(grids)
+        legs = jax.vmap(lambda *a: fl.legs(ft, N, *a))(c.where, where, c.arrive, c.refs,
+                                                        now, delay)
+        to = jnp.clip(legs.to - 1, 0, L - 1)
+        need = (legs.mover & (jnp.take_along_axis(c.refs, to, axis=1) < 0)).any()
+        refs = jax.lax.cond(need, jax.vmap(lambda g, r: fl.choose_refs(ft, N, g, r)),
+                            lambda g, r: r, legs, c.refs)
+        arrive, missing = jax.vmap(lambda g, r, a: fl.arrivals(ft, N, g, r, a))(
+            legs, refs, c.arrive)
+        new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
+                                refs, missing, legs.mover)
+        pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        return jax.tree.map(pick, new, c)
+
+    def fresh(p):
+        grids = _start(tables, jnp.zeros(n, bool))
+        return _Carry(
+            grids=grids, known=jnp.zeros(n, bool), t=f32(0), cov=jnp.int32(total),
+            qual=jnp.int32(top), cov_s=f32(0), qual_s=f32(0), lost=jnp.bool_(False),
+            loss_time=jnp.asarray(duration, f32),
+            cov_at=jnp.full(grid.shape, total, jnp.int32),
+            qual_at=jnp.full(grid.shape, top, jnp.int32), events=jnp.int32(0),
+            moves=jnp.zeros(3, jnp.int32), where=fl.positions(ft, n, grids),
+            arrive=jnp.zeros(n, f32),
+            refs=jnp.full(L, -1, jnp.int32).at[0].set(p.astype(jnp.int32)),
+            recovery=jnp.full(n, -1.0, f32), missing=jnp.bool_(False))
+
+    start = jax.vmap(fresh)(phase)
+    end = jax.lax.while_loop(lambda c: pending(c).any() & (c.events.max() < n), event, start)
+    end = jax.vmap(lambda c: _close(tables, grid, c, jnp.asarray(duration, f32),
+                                    jnp.asarray(jnp.inf, f32)))(end)
+    return end

@@ -1,0 +1,183 @@
+"""Arrival tables for the flights of a sortie (SPEC 8), built once per config.
+
+In a sortie a mover may start from any level's circle, at any phase, and fly to a cell of
+its own level or one above. Its arrival depends only on (from level, to level, the offset
+between the two cells' centres, the phase it breaks off at, the destination's phase at that
+moment). Both phases are taken on the ``phase_grid`` values (see :func:`grid_step`), and a
+quarter turn of the offset turns both phases by ``N / 4`` grid steps, so every offset maps
+to one *class* ``(from, to, cx, cy)`` with ``cx > 0, cy >= 0`` (:func:`canon`: a same-level
+lend can have a zero coordinate, which the fresh fleet's classes never meet).
+
+The classes a sortie can need are those of the packing: a move to a level-``l`` cell ``S``
+comes from a UAV in ``S`` or in one of its eight neighbours, at level ``<= l`` (SPEC 3), so
+they are enumerated once from the packing's cells, and each gets a table ``T[s, m]`` over
+break-off phase ``s`` and destination phase ``m`` (``N x N`` arrivals from
+:func:`mcres.transits.motion.arrivals`, one item per break-off phase, in the class's own
+frame). The engine (:mod:`mcres.engine.flight`) then only gathers.
+
+Every item is computed by :func:`class_arrivals` with a fixed batch size and a fixed number
+of turns per (from, to) pair, so an item's value does not depend on what else was computed
+with it: the host's flights of one event (:mod:`mcres.transits.sortie`) compute their few
+items with the same function and get the tables' values bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..util.arrays import power_of_two
+from ..util.files import atomic_write
+from .classes import _arrival_code, _savez
+from .motion import Motion, arrivals
+
+#: Items per call of the arrival search (fixed: see the module docstring).
+ITEM_BATCH = 256
+
+
+def canon(dx, dy):
+    """The quarter turn ``q`` and offset ``(cx, cy)``, ``cx > 0, cy >= 0``, with
+    ``(dx, dy) = R^q (cx, cy)`` (``R`` the counter-clockwise quarter turn); ``(dx, dy)``
+    must not be zero. numpy and JAX integer arrays alike."""
+    xp = jnp if isinstance(dx, jax.Array) else np
+    q = xp.where((dx > 0) & (dy >= 0), 0,
+                 xp.where((dx <= 0) & (dy > 0), 1, xp.where((dx < 0) & (dy <= 0), 2, 3)))
+    cx = xp.where(q == 0, dx, xp.where(q == 1, dy, xp.where(q == 2, -dx, -dy)))
+    cy = xp.where(q == 0, dy, xp.where(q == 1, -dx, xp.where(q == 2, -dy, dx)))
+    return q, cx, cy
+
+
+def width(levels: int) -> int:
+    """Offsets stay below this many half leaf sides per axis: a cell in the 3 x 3 block of
+    level-``l`` cells around the destination is within ``3 * 2^(l-1)`` of its centre."""
+    return 3 * 2 ** (levels - 1) + 1
+
+
+def rates(motion: Motion) -> np.ndarray:
+    """Per level, the phase grid steps its circle turns by per second, float32: the engine
+    and the host both quantise ``rint(float32(t) * rate)`` so that they agree exactly."""
+    N = motion.phase_grid
+    return np.asarray([N * motion.speed / (2 * math.pi * r) for r in motion.radius], np.float32)
+
+
+def grid_step(motion: Motion, level, t) -> np.ndarray:
+    """Grid steps (int64) a level's phase has advanced by at time ``t`` (float32 seconds)."""
+    rate = rates(motion)[np.asarray(level) - 1]
+    return np.rint(np.asarray(t, np.float32) * rate).astype(np.int64)
+
+
+def centre_lattice(level: int, cell) -> tuple[int, int]:
+    """A level-``level`` cell's centre in half leaf sides from the grid origin."""
+    s = 2 ** (level - 1)
+    return (2 * int(cell[0]) + 1) * s, (2 * int(cell[1]) + 1) * s
+
+
+def sortie_classes(packing) -> np.ndarray:
+    """Every class ``(from, to, cx, cy)`` a move of a sortie can need, sorted (C, 4)."""
+    L = packing.levels
+    cells = {lv: [tuple(int(v) for v in c) for c in packing.cells[lv - 1]]
+             for lv in range(1, L + 1)}
+    found = set()
+    for to in range(2, L + 1):
+        for S in cells[to]:
+            near = {(S[0] + a, S[1] + b) for a in (-1, 0, 1) for b in (-1, 0, 1)}
+            cs = centre_lattice(to, S)
+            for lv in range(1, to + 1):
+                for X in cells[lv]:
+                    if (X[0] >> (to - lv), X[1] >> (to - lv)) in near and (lv, X) != (to, S):
+                        cx_ = centre_lattice(lv, X)
+                        _, a, b = canon(cs[0] - cx_[0], cs[1] - cx_[1])
+                        found.add((lv, to, int(a), int(b)))
+    return np.asarray(sorted(found), np.int64).reshape(-1, 4)
+
+
+def turns(motion: Motion, start: int, to: int) -> int:
+    """Turns of join phase that reach a fit for every class from level ``start`` to ``to``
+    (as :meth:`Motion.turns`, from any level's circle)."""
+    reach = math.hypot(1, 1) * width(to) * motion.leaf_side / 2
+    flat = reach + motion.radius[start - 1] + motion.radius[to - 1] + 4 * math.pi * motion.turn_radius
+    dz = abs(motion.altitude[to - 1] - motion.altitude[start - 1])
+    longest = max(math.hypot(flat, dz), dz / math.sin(motion.climb))
+    return power_of_two(2 + math.ceil(longest / (2 * math.pi * motion.radius[to - 1])))
+
+
+def class_items(motion: Motion, classes: np.ndarray, rows: np.ndarray):
+    """Start poses (B, 4) and destination centres (B, 2) of items ``(class, break-off row)``
+    in the class's frame: the start circle around the origin."""
+    N = motion.phase_grid
+    start = classes[:, 0]
+    phi = 2 * np.pi * np.asarray(rows) / N
+    r = np.asarray(motion.radius)[start - 1]
+    pose = np.stack([r * np.cos(phi), r * np.sin(phi), np.asarray(motion.altitude)[start - 1],
+                     np.mod(phi + np.pi / 2, 2 * np.pi)], axis=1)
+    return pose, classes[:, 2:4] * motion.leaf_side / 2
+
+
+def class_arrivals(motion: Motion, classes: np.ndarray, rows: np.ndarray):
+    """Arrivals ``(B, N)`` (s), path lengths and join phases (class frame) of the items
+    ``(classes[b], rows[b])``, one (from, to) pair at a time."""
+    classes = np.asarray(classes, np.int64).reshape(-1, 4)
+    rows = np.asarray(rows, np.int64).reshape(-1)
+    N = motion.phase_grid
+    out = [np.zeros((len(rows), N), np.float32) for _ in range(3)]
+    pose, centre = class_items(motion, classes, rows)
+    for pair in {(int(a), int(b)) for a, b in classes[:, :2]}:
+        at = np.nonzero((classes[:, 0] == pair[0]) & (classes[:, 1] == pair[1]))[0]
+        got = arrivals(motion, pose[at], centre[at], pair[1], turns=turns(motion, *pair),
+                       batch=ITEM_BATCH)
+        for acc, x in zip(out, got):
+            acc[at] = x
+    return tuple(out)
+
+
+@dataclass
+class SortieTables:
+    """The classes of a packing and their arrival tables (host)."""
+
+    motion: Motion
+    levels: int
+    classes: np.ndarray  # (C, 4) from, to, cx, cy
+    lookup: np.ndarray  # (L, L, W, W) int32 class index of (from, to, cx, cy), -1 none
+    table: np.ndarray  # (C, N, N) float32 arrival (s) per break-off row and destination phase
+    build_seconds: float = 0.0
+
+    @classmethod
+    def build(cls, motion: Motion, packing, cache: Path | None = None) -> "SortieTables":
+        """Every class of ``packing`` tabulated (or read from the cache folder ``cache``,
+        keyed by what the values depend on)."""
+        t0 = time.perf_counter()
+        classes = sortie_classes(packing)
+        L, W, N = packing.levels, width(packing.levels), motion.phase_grid
+        lookup = np.full((L, L, W, W), -1, np.int32)
+        lookup[classes[:, 0] - 1, classes[:, 1] - 1, classes[:, 2], classes[:, 3]] = np.arange(
+            len(classes))
+        path = None
+        if cache is not None:
+            made_from = {"motion": dataclasses.asdict(motion), "classes": classes.tolist(),
+                         "jax": jax.__version__, "code": _arrival_code(), "batch": ITEM_BATCH,
+                         "format": 1}
+            key = hashlib.sha256(json.dumps(made_from, sort_keys=True).encode()).hexdigest()[:24]
+            path = Path(cache) / "sortie-arrivals" / f"{key}.npz"
+            try:
+                with np.load(path) as saved:
+                    table = saved["table"]
+                if table.shape == (len(classes), N, N):
+                    return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)
+            except (OSError, ValueError, KeyError):
+                pass  # none yet, or unreadable: built again
+        rows = np.tile(np.arange(N), len(classes))
+        T, _, _ = class_arrivals(motion, np.repeat(classes, N, axis=0), rows)
+        table = T.reshape(len(classes), N, N)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(path, lambda tmp: _savez(tmp, {"table": table}))
+        return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)
