@@ -42,25 +42,39 @@ class _Carry(NamedTuple):
     missing: jax.Array
 
 
-def _close(tables: Tables, grid, c: _Carry, t1, grid_end):
-    """Close ``[c.t, t1)`` (one trial): its integrals, and the grid times in
-    ``[c.t, grid_end)``."""
-    E = fl.earliest(tables, c.grids, c.arrive)
-    late, lost_q = fl.interval(tables, E, c.t, t1)
-    ready = fl.settle(E)
-    inside = (grid >= c.t) & (grid < grid_end)
-    cov_at = jnp.where(inside, c.cov, c.cov_at)
-    qual_at = jnp.where(inside, c.qual, c.qual_at)
-    lo = jnp.searchsorted(grid, c.t, side="left")
-    hi = jnp.searchsorted(grid, jnp.minimum(grid_end, ready), side="left")
+def _close(tables: Tables, grid, c: _Carry, t1, grid_end) -> _Carry:
+    """Close ``[c.t, t1)`` for a batch: its integrals, and the grid times in
+    ``[c.t, grid_end)``: the planned values once every mover has arrived, and before that
+    the values sampled leaf by leaf -- one grid time at most in a flight's span but rarely
+    (flights take seconds, grid times are minutes apart), so a loop over more runs only when
+    some trial of the batch needs it."""
 
-    def exact(k, acc):
+    def integrals(c, t1, grid_end):
+        E = fl.earliest(tables, c.grids, c.arrive)
+        late, lost_q = fl.interval(tables, E, c.t, t1)
+        inside = (grid >= c.t) & (grid < grid_end)
+        lo = jnp.searchsorted(grid, c.t, side="left")
+        hi = jnp.searchsorted(grid, jnp.minimum(grid_end, fl.settle(E)), side="left")
+        k = jnp.minimum(lo, grid.shape[0] - 1)
         cov, qual = fl.sample(tables, E, grid[k])
-        return acc[0].at[k].set(cov), acc[1].at[k].set(qual)
+        first = (jnp.arange(grid.shape[0]) == k) & (hi > lo)
+        cov_at = jnp.where(first, cov, jnp.where(inside, c.cov, c.cov_at))
+        qual_at = jnp.where(first, qual, jnp.where(inside, c.qual, c.qual_at))
+        return c._replace(cov_s=c.cov_s + late, qual_s=c.qual_s + lost_q, cov_at=cov_at,
+                          qual_at=qual_at), E, lo + 1, hi
 
-    cov_at, qual_at = jax.lax.fori_loop(lo, jnp.maximum(lo, hi), exact, (cov_at, qual_at))
-    return c._replace(cov_s=c.cov_s + late, qual_s=c.qual_s + lost_q, cov_at=cov_at,
-                      qual_at=qual_at)
+    c, E, lo, hi = jax.vmap(integrals)(c, t1, grid_end)
+
+    def more(c, E, lo, hi):
+        def exact(k, acc):
+            cov, qual = fl.sample(tables, E, grid[k])
+            return acc[0].at[k].set(cov), acc[1].at[k].set(qual)
+
+        cov_at, qual_at = jax.lax.fori_loop(lo, jnp.maximum(lo, hi), exact,
+                                            (c.cov_at, c.qual_at))
+        return c._replace(cov_at=cov_at, qual_at=qual_at)
+
+    return jax.lax.cond((hi > lo).any(), jax.vmap(more), lambda c, *_: c, c, E, lo, hi)
 
 
 def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, moved) -> _Carry:
@@ -73,6 +87,33 @@ def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, moved) -> 
         events=c.events + 1, moves=c.moves + out.moves, where=where, arrive=arrive,
         refs=refs, recovery=c.recovery.at[c.events].set(latest, mode="drop"),
         missing=c.missing | missing)
+
+
+#: Mover slots of an event's flights (see ``event`` in :func:`timed_sorties`).
+FEW = 8
+
+
+def _fly(ft: fl.FlightTables, N: int, legs: fl.Legs, refs, arrive, slots: int):
+    """A batch's flights with the movers of each trial gathered into ``slots`` slots: the
+    new references, arrivals and whether a class was missing."""
+    n = arrive.shape[1]
+
+    def gather(legs, refs):
+        at = jnp.nonzero(legs.mover, size=slots, fill_value=n)[0]
+        few = jax.tree.map(lambda x: x[jnp.minimum(at, n - 1)], legs)._replace(mover=at < n)
+        need = (few.mover & (refs[jnp.clip(few.to - 1, 0, refs.shape[0] - 1)] < 0)).any()
+        return at, few, need
+
+    at, few, need = jax.vmap(gather)(legs, refs)
+    refs = jax.lax.cond(need.any(), jax.vmap(lambda g, r: fl.choose_refs(ft, N, g, r)),
+                        lambda g, r: r, few, refs)
+
+    def land(at, few, refs, arrive):
+        got, missing = fl.arrivals(ft, N, few, refs, arrive[jnp.minimum(at, n - 1)])
+        return arrive.at[at].set(got, mode="drop"), missing
+
+    arrive, missing = jax.vmap(land)(at, few, refs, arrive)
+    return refs, arrive, missing
 
 
 def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, phase,
@@ -95,17 +136,17 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         go = pending(c)
         now = jnp.where(c.known, jnp.inf, times).min(axis=1)
         known = c.known | ((times == now[:, None]) & go[:, None])
-        closed = jax.vmap(lambda c, t: _close(tables, grid, c, t, t))(c, now)
+        closed = _close(tables, grid, c, now, now)
         grids, out = advance_batch(tables, c.grids, known)
         where = jax.vmap(lambda g: fl.positions(ft, n, g))(grids)
         legs = jax.vmap(lambda *a: fl.legs(ft, N, *a))(c.where, where, c.arrive, c.refs,
                                                         now, delay)
-        to = jnp.clip(legs.to - 1, 0, L - 1)
-        need = (legs.mover & (jnp.take_along_axis(c.refs, to, axis=1) < 0)).any()
-        refs = jax.lax.cond(need, jax.vmap(lambda g, r: fl.choose_refs(ft, N, g, r)),
-                            lambda g, r: r, legs, c.refs)
-        arrive, missing = jax.vmap(lambda g, r, a: fl.arrivals(ft, N, g, r, a))(
-            legs, refs, c.arrive)
+        # Most events move one or two UAVs: their legs are gathered into a few slots (all n
+        # only when some trial of the batch moves more), so the flights cost little.
+        most = legs.mover.sum(axis=1).max()
+        refs, arrive, missing = jax.lax.cond(
+            most <= FEW, lambda: _fly(ft, N, legs, c.refs, c.arrive, FEW),
+            lambda: _fly(ft, N, legs, c.refs, c.arrive, n))
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
                                 refs, missing, legs.mover)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
@@ -126,6 +167,5 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
 
     start = jax.vmap(fresh)(phase)
     end = jax.lax.while_loop(lambda c: pending(c).any() & (c.events.max() < n), event, start)
-    end = jax.vmap(lambda c: _close(tables, grid, c, jnp.asarray(duration, f32),
-                                    jnp.asarray(jnp.inf, f32)))(end)
+    end = _close(tables, grid, end, jnp.full(size, duration, f32), jnp.full(size, jnp.inf, f32))
     return end

@@ -20,6 +20,7 @@ import numpy as np
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.mission import run_sorties
 from ..engine.tables import Tables
+from ..util.cache import cache_dir
 from .model import Model
 from .stats import mean_bounds, wilson_interval
 
@@ -31,6 +32,11 @@ CURVE_BINS = 1000
 
 #: Trials per engine call.
 MISSION_CHUNK = 4096
+
+#: Recovery times per event are histogrammed in bins of this many seconds (the last bin
+#: holds everything from RECOVERY_BINS * RECOVERY_BIN_S on).
+RECOVERY_BIN_S = 0.01
+RECOVERY_BINS = 100_000
 
 
 @dataclass
@@ -59,6 +65,10 @@ class MissionTotals:
     coverage_at: np.ndarray = None  # (G,) sums over trials of the covered weight at grid[g]
     quality_at: np.ndarray = None  # (G,) the same of the quality weight
     surviving_at: np.ndarray = None  # (len(at),)
+    timed: bool = False  # movers fly (transit times), else instantaneous
+    recovery_hist: np.ndarray = None  # per event, in RECOVERY_BIN_S bins (timed only)
+    recovery_s: float = 0.0  # sum over events of the recovery times
+    recovery_max: float = 0.0
     wall_s: float = 0.0
     timings: dict = field(default_factory=dict)
 
@@ -73,6 +83,7 @@ class MissionTotals:
         self.coverage_at = np.zeros(G, np.int64)
         self.quality_at = np.zeros(G, np.int64)
         self.surviving_at = np.zeros(len(self.at), np.int64)
+        self.recovery_hist = np.zeros(RECOVERY_BINS + 1, np.int64)
 
     def add(self, rows: dict, total: int, top: int) -> None:
         """Fold one chunk's valid rows (numpy, per trial) in."""
@@ -99,6 +110,8 @@ class MissionTotals:
         self.surviving += alive.sum(axis=0)
         for k, when in enumerate(self.at):
             self.surviving_at[k] += int((~lost | (loss > when)).sum())
+        if self.timed:
+            self._add_recovery(rows["recovery"])
         seconds = np.minimum(np.floor(loss).astype(np.int64), len(self.loss_hist) - 1)
         self.loss_hist += np.bincount(seconds, minlength=len(self.loss_hist))
         for hist, key, scale in ((self.coverage_hist, "coverage_at", total),
@@ -109,10 +122,38 @@ class MissionTotals:
                 hist[g] += np.bincount(bins[:, g], minlength=CURVE_BINS + 1)
 
 
+    def _add_recovery(self, recovery: np.ndarray) -> None:
+        values = recovery[recovery >= 0].astype(np.float64)  # -1: past a sortie's last event
+        if values.size:
+            self.recovery_s += float(values.sum())
+            self.recovery_max = max(self.recovery_max, float(values.max()))
+            bins = np.minimum(np.floor(values / RECOVERY_BIN_S).astype(np.int64), RECOVERY_BINS)
+            self.recovery_hist += np.bincount(bins, minlength=RECOVERY_BINS + 1)
+
+
+def _flights(model: Model, cache):
+    """The sortie's flight tables and level 1's phase (fixed: its grid index) when movers
+    fly; ``(None, 0)`` without transit times."""
+    if not model.timed:
+        return None, 0
+    from ..engine.flight import build_flight_tables
+    from ..transits.sortie import phase_index
+    from ..transits.sortie_tables import SortieTables
+
+    motion = model.motion
+    tables = SortieTables.build(motion, model.packing, cache)
+    fixed = motion.failure_phase
+    return (build_flight_tables(model.packing, model.tables, tables),
+            0 if fixed is None else phase_index(motion, fixed))
+
+
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
-                chunk_size: int = MISSION_CHUNK, progress=None, at: tuple = ()) -> MissionTotals:
+                chunk_size: int = MISSION_CHUNK, progress=None, at: tuple = (),
+                cache=None) -> MissionTotals:
     """Every sortie of ``model``'s config (``mission:`` set): totals for the summary (and
-    the sorties still fully covered at the times ``at``, for the gate)."""
+    the sorties still fully covered at the times ``at``, for the gate). With transitions,
+    movers fly: their class tables are built first (or read from the cache folder
+    ``cache``; default the user's, :func:`mcres.util.cache.cache_dir`)."""
     config = model.config
     mission = config.mission
     trials = config.run.trials if trials is None else trials
@@ -121,7 +162,12 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     n = model.packing.n_leaves
     fail, params = sampler([config.failures], n)
     ftables = build_failure_tables(model.packing)
-    totals = MissionTotals(mission.duration_s, n, tuple(at))
+    totals = MissionTotals(mission.duration_s, n, tuple(at), timed=model.timed)
+    t_tables = time.perf_counter()
+    flights, phase = _flights(model, cache_dir() if cache is None else cache)
+    if flights is not None:
+        totals.timings["flight_tables"] = round(time.perf_counter() - t_tables, 3)
+    random_phase = flights is not None and model.motion.failure_phase is None
     top = tables.total_weight * 2 ** (tables.levels - 1)
     size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))
     # Each local device (one per core on CPU) runs its own slice of a chunk: one program per
@@ -131,20 +177,24 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     parts = math.gcd(size, len(devices))
     args = [jax.device_put((tables, ftables, params[0], jax.random.key(seed),
                             jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
-                            jnp.asarray(totals.grid)), d) for d in devices[:parts]]
+                            jnp.asarray(totals.grid), flights, jnp.int32(phase)), d)
+            for d in devices[:parts]]
     t0 = time.perf_counter()
     for start in range(0, trials, size):
         outs = []
-        for k, (tab, ft, par, key, duration, mtbf, grid) in enumerate(args):
+        for k, (tab, ft, par, key, duration, mtbf, grid, fly, ph) in enumerate(args):
             first = start + k * size // parts
             index = jax.device_put(np.arange(first, first + size // parts, dtype=np.int32),
                                    devices[k])
-            outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fail=fail))
+            outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fly, ph,
+                                    fail=fail, random_phase=random_phase))
         rows = {name: np.concatenate([np.asarray(part) for part in parts_])
                 for name, parts_ in zip(outs[0]._fields, zip(*jax.device_get(outs)))}
         if "compile" not in totals.timings:
             totals.timings["compile"] = round(time.perf_counter() - t0, 3)
         valid = min(size, trials - start)
+        if rows["missing"][:valid].any():  # the classes are enumerated from the packing
+            raise RuntimeError("a sortie's mover has no arrival table (a bug in mcres)")
         totals.add({k: v[:valid] for k, v in rows.items()}, tables.total_weight, top)
         if progress is not None:
             progress(valid)
@@ -185,7 +235,7 @@ def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict
         "duration_s": m.duration_s,
         "mtbf_s": m.mtbf_s,
         "trials": t,
-        "transits": "instantaneous",
+        "transits": "timed" if totals.timed else "instantaneous",
         "failures_mean": totals.failures / t,
         "failures_expected_lifetimes": totals.n * p,
         "events_mean": totals.events / t,
@@ -203,6 +253,17 @@ def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict
                      "ci_low": [float(v) for v in low], "ci_high": [float(v) for v in high]},
         "coverage_over_time": curve(totals.coverage_at, totals.coverage_hist, total),
         "qoc_over_time": curve(totals.quality_at, totals.qoc_hist, top),
-        "recovery_time": None,  # transits are instantaneous in sorties (not timed yet)
+        "recovery_time": _recovery(totals) if totals.timed else None,
         "trials_per_s": round(t / totals.wall_s, 1) if totals.wall_s > 0 else None,
     }
+
+
+def _recovery(totals: MissionTotals) -> dict:
+    """Recovery time over the sorties' events (the latest arrival minus the event's time, 0
+    where nobody moved), seconds; quantiles to RECOVERY_BIN_S, rounded down."""
+    events = int(totals.recovery_hist.sum())
+    if not events:
+        return {"events": 0, "mean": None, "p50": None, "p95": None, "max": None}
+    q = lambda p: _loss_quantile(totals.recovery_hist, p) * RECOVERY_BIN_S  # noqa: E731
+    return {"events": events, "mean": totals.recovery_s / events, "p50": round(q(0.5), 6),
+            "p95": round(q(0.95), 6), "max": totals.recovery_max}

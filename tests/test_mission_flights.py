@@ -1,0 +1,162 @@
+"""Transit times inside sorties (SPEC 8): the engine's flights and coverage over time against
+the host's event flights (transits/sortie.py) and a plain leaf-by-leaf integral here."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import CONFIGS
+
+#: A coarse phase grid keeps the class tables small (247 classes x 24 x 24 for UH).
+GRID = 24
+
+
+@pytest.fixture(scope="module")
+def timed_uh():
+    from mcres.config import load_config
+    from mcres.engine.flight import build_flight_tables
+    from mcres.sim.model import Model
+    from mcres.transits.sortie_tables import SortieTables
+
+    config = load_config(CONFIGS / "uh.yaml")
+    transitions = config.transitions.model_copy(update={"enabled": True, "phase_grid": GRID})
+    model = Model(config.model_copy(update={"transitions": transitions}))
+    tables = SortieTables.build(model.motion, model.packing)
+    return model, tables, build_flight_tables(model.packing, model.tables, tables)
+
+
+def host_sortie(model, times: np.ndarray, phase: int, duration: float, grid: np.ndarray):
+    """One sortie through the host's events and flights, its coverage and QoC integrated
+    leaf by leaf in plain Python: per event the recovery times, then the time averages and
+    the values at the grid times."""
+    from mcres.sim.events import run_events
+
+    packing = model.packing
+    n = packing.n_leaves
+    by_time = {}
+    for u, t in enumerate(times):
+        if t <= duration:
+            by_time.setdefault(float(t), []).append(u)
+    batches = sorted(by_time.items())
+    events = run_events(model, batches, 2 * math.pi * phase / GRID, flights=True)
+    leaves = [tuple(int(v) for v in c) for c in packing.cells[0]]
+    w = np.asarray(packing.weights, float)
+    state = [(1, leaves[u]) for u in range(n)]  # (level, cell), level 0: failed
+    arrival = [0.0] * n
+    states = [(0.0, list(state), list(arrival))]
+    for (time, _), event in zip(batches, events):
+        for f in event.flights.flights:
+            arrival[f.uav] = time + f.arrival
+        state = [(lv, tuple(c) if lv else None) for lv, c in zip(event.level, event.cell)]
+        states.append((time, list(state), list(arrival)))
+
+    def at(state, arrival, t):
+        """Coverage and QoC at time t of a state."""
+        best = np.zeros(n)
+        for u, (lv, c) in enumerate(state):
+            if lv and arrival[u] <= t:
+                for j, (i, k) in enumerate(leaves):
+                    if (i >> (lv - 1), k >> (lv - 1)) == c:
+                        best[j] = max(best[j], 2.0 ** (1 - lv))
+        return float((w * (best > 0)).sum() / w.sum()), float((w * best).sum() / w.sum())
+
+    cov = qoc = 0.0
+    ends = [s[0] for s in states[1:]] + [duration]
+    for (start, state, arrival), end in zip(states, ends):
+        cuts = sorted({start, end} | {a for a in arrival if start < a < end})
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            c, q = at(state, arrival, a)
+            cov, qoc = cov + c * (b - a), qoc + q * (b - a)
+    samples = []
+    for g in grid:
+        start, state, arrival = [s for s in states if s[0] <= g][-1]
+        samples.append(at(state, arrival, float(g)))
+    recovery = [e.flights.recovery_time for e in events]
+    return recovery, cov / duration, qoc / duration, samples
+
+
+def test_sortie_flights_match_the_host_event_by_event(timed_uh):
+    import jax
+    import jax.numpy as jnp
+
+    from mcres.engine.mission import sorties
+
+    model, _, flights = timed_uh
+    n, duration = model.packing.n_leaves, 3600.0
+    rng = np.random.default_rng(16)
+    life = rng.exponential(2500.0, size=(6, n)).astype(np.float32)
+    life[:, :4] = 0.0  # a t = 0 batch
+    # Failures a few seconds apart: UAVs sent again while still flying to their circle.
+    life[1, 10:40] = (1000 + 3 * np.arange(30)).astype(np.float32)
+    life[2, 5:60] = (200 + 1.5 * np.arange(55)).astype(np.float32)
+    times = np.where(life <= duration, life, np.inf).astype(np.float32)
+    grid = np.linspace(0.0, duration, 97, dtype=np.float32)
+    phase = rng.integers(0, GRID, size=len(times)).astype(np.int32)
+    got = jax.device_get(jax.jit(sorties)(model.tables, jnp.asarray(times), jnp.float32(duration),
+                                          jnp.asarray(grid), flights, jnp.asarray(phase)))
+    total = model.tables.total_weight
+    top = total * 2 ** (model.packing.levels - 1)
+    waiting = moved = 0
+    for t in range(len(times)):
+        recovery, cov, qoc, samples = host_sortie(model, times[t], int(phase[t]), duration, grid)
+        assert not got.missing[t]
+        assert int(got.n_events[t]) == len(recovery)
+        np.testing.assert_allclose(got.recovery[t, : len(recovery)], recovery, atol=2e-3)
+        assert (got.recovery[t, len(recovery):] == -1).all()
+        assert 1 - float(got.coverage_s[t]) / duration == pytest.approx(cov, abs=2e-5)
+        assert 1 - float(got.qoc_s[t]) / duration == pytest.approx(qoc, abs=2e-5)
+        for g, (c, q) in enumerate(samples):
+            assert got.coverage_at[t, g] / total == pytest.approx(c, abs=1e-4), (t, g)
+            assert got.quality_at[t, g] / top == pytest.approx(q, abs=1e-4), (t, g)
+        waiting += sum(c < 1 for c, _ in samples)
+        moved += sum(r > 0 for r in recovery)
+    assert moved > 100  # flights take time ...
+    assert waiting > 0  # ... and some grid times fall while a cell waits for its mover
+
+
+def test_the_first_event_is_timed_as_a_fresh_fleet_scenario(timed_uh):
+    """At t = 0 from the fresh fleet a sortie's flights are a plain scenario's (SPEC 6),
+    timed there by other tables (transits/classes.py): the same recovery times."""
+    from mcres.sim.events import run_events
+    from mcres.sim.scenario import scenarios
+
+    model, _, _ = timed_uh
+    rng = np.random.default_rng(4)
+    for k in range(4):
+        ids = sorted(rng.choice(model.packing.n_leaves, size=int(rng.integers(1, 30)),
+                                replace=False).tolist())
+        phase = 2 * math.pi * int(rng.integers(0, GRID)) / GRID
+        (event,) = run_events(model, [(0.0, ids)], phase, flights=True)
+        (plain,) = scenarios(model, [ids], phase, flights=True)
+        assert event.flights.recovery_time == pytest.approx(plain.flights.recovery_time,
+                                                            abs=2e-3)
+        assert event.flights.phases == pytest.approx(plain.flights.phases)
+
+
+def test_a_class_table_row_is_the_world_frame_arrival(timed_uh):
+    """A quarter-turned class is the world's flight turned: its table row (class frame)
+    equals the arrival searched in the world frame with the phases turned back."""
+    from mcres.transits.motion import arrivals
+    from mcres.transits.sortie_tables import canon, turns
+
+    model, tables, _ = timed_uh
+    motion, N = model.motion, GRID
+    rng = np.random.default_rng(2)
+    for c in rng.choice(len(tables.classes), size=12, replace=False):
+        frm, to, cx, cy = (int(v) for v in tables.classes[c])
+        for q in range(4):
+            dx, dy = cx, cy
+            for _ in range(q):
+                dx, dy = -dy, dx  # R (x, y) = (-y, x)
+            assert tuple(int(v) for v in canon(np.int64(dx), np.int64(dy))) == (q, cx, cy)
+            s = int(rng.integers(0, N))
+            phi = 2 * math.pi * ((s + q * N // 4) % N) / N
+            r = motion.radius[frm - 1]
+            start = [r * math.cos(phi), r * math.sin(phi), motion.altitude[frm - 1],
+                     phi + math.pi / 2]
+            centre = np.array([dx, dy]) * motion.leaf_side / 2
+            T, _, _ = arrivals(motion, start, centre, to, turns=turns(motion, frm, to))
+            want = np.roll(T[0], -q * N // 4)  # world column m + qN/4 is class column m
+            np.testing.assert_allclose(tables.table[c, s], want, rtol=1e-4, atol=2e-3)
