@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -67,6 +68,9 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     assert m["qoc_over_time"]["mean"][0] <= 1.0 and m["qoc_mean"]["mean"] < 1.0
     html = (out / "report.html").read_text()
     assert "fig-survival" in html and "fig-coverage-time" in html
+    # A run of sorties leads with the sortie; the plain batch at t = 0 comes second.
+    assert html.index("table-mission") < html.index("table-headline")
+    assert html.index("sorties of 1 h") < html.index("The failures at t = 0 alone")
 
 
 def test_check_judges_sortie_metrics(tmp_path, capsys):
@@ -127,10 +131,37 @@ def test_scenario_then_gives_every_event_and_the_final_state(capsys):
             assert m["path"] is None or m["path"]["transit_time"] > 0
         assert e["recovery_time"] >= 0
     assert doc["final"]["uavs"] == events[-1]["uavs"]
-    # The first event is the plain scenario, paths included.
-    assert main(["scenario", str(UH), "--fail", "17", "--phase", "0.3", "--json"]) == 0
+    # The first event is the plain scenario, paths included, at the phase rounded to the
+    # phase grid (sorties keep their phases on it, transits/sortie.py): 0.3 rad is grid
+    # value 17 of 360. The two time their flights from different tables (to float32), and
+    # where a level's candidate references tie on the latest arrival to round-off (UAV 17's
+    # does over a range of them) they may choose different ones: same times, other join-in.
+    grid_phase = str(2 * math.pi * 17 / 360)
+    assert main(["scenario", str(UH), "--fail", "17", "--phase", grid_phase, "--json"]) == 0
     plain = json.loads(capsys.readouterr().out)
-    assert {k: events[0][k] for k in plain} == plain
+    skip = ("phase_reference", "join_in", "word")
+    drop = lambda doc: {k: v for k, v in doc.items() if k not in skip}  # noqa: E731
+    first = drop({k: events[0][k] for k in plain})
+    plain = drop(plain)
+    for doc in (first, plain):
+        doc["moves"] = [{**m, "path": drop(m["path"])} for m in doc["moves"]]
+    assert_close(first, plain)
+
+
+def assert_close(got, want, where="doc"):
+    """Equal structures; numbers to float32 round-off."""
+    if isinstance(want, dict):
+        assert got.keys() == want.keys(), where
+        for k in want:
+            assert_close(got[k], want[k], f"{where}.{k}")
+    elif isinstance(want, list):
+        assert len(got) == len(want), where
+        for k, (g, w) in enumerate(zip(got, want)):
+            assert_close(g, w, f"{where}[{k}]")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-5, abs=1e-3), where
+    else:
+        assert got == want, where
 
 
 @pytest.mark.parametrize("then, words", [

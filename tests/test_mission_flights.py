@@ -160,3 +160,61 @@ def test_a_class_table_row_is_the_world_frame_arrival(timed_uh):
             T, _, _ = arrivals(motion, start, centre, to, turns=turns(motion, frm, to))
             want = np.roll(T[0], -q * N // 4)  # world column m + qN/4 is class column m
             np.testing.assert_allclose(tables.table[c, s], want, rtol=1e-4, atol=2e-3)
+
+
+SMALL = """
+area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
+vehicle: {min_loiter_radius: 60, speed: 15}
+transitions: {enabled: TIMED, phase_grid: 16}
+mission: {duration_s: 3600, mtbf_s: 1200}
+run: {trials: 64}
+"""
+
+
+def test_flights_delay_coverage_but_not_the_plan(tmp_path):
+    """The same sorties with and without transit times: the rules (hence loss times and
+    survival) are the same; flights only make coverage wait, so every time average drops."""
+    from mcres.config import parse_config
+    from mcres.sim.mission import mission_summary, run_mission
+    from mcres.sim.model import Model
+
+    blocks = {}
+    for timed in ("true", "false"):
+        model = Model(parse_config(SMALL.replace("TIMED", timed)))
+        total = model.tables.total_weight
+        totals = run_mission(model, cache=tmp_path)
+        blocks[timed] = mission_summary(model.config, totals, total,
+                                        total * 2 ** (model.tables.levels - 1))
+    timed, plain = blocks["true"], blocks["false"]
+    assert (timed["transits"], plain["transits"]) == ("timed", "instantaneous")
+    assert plain["recovery_time"] is None
+    for key in ("loss_time", "survival", "failures_mean", "events_mean", "moves_mean"):
+        assert timed[key] == plain[key], key
+    assert timed["coverage_mean"]["mean"] < plain["coverage_mean"]["mean"]
+    assert timed["qoc_mean"]["mean"] < plain["qoc_mean"]["mean"]
+    for key in ("coverage_over_time", "qoc_over_time"):
+        assert all(a <= b + 1e-12 for a, b in zip(timed[key]["mean"], plain[key]["mean"]))
+    rec = timed["recovery_time"]
+    assert rec["events"] == round(timed["events_mean"] * timed["trials"])
+    assert 0 < rec["p50"] <= rec["p95"] <= rec["max"] and rec["mean"] > 0
+
+
+def test_the_report_of_sorties_leads_with_the_sortie():
+    from mcres.outputs.report.mission import mission_table, mission_verdict
+
+    mission = {
+        "trials": 100, "duration_s": 7200, "mtbf_s": 3600, "failures_mean": 12.5,
+        "failures_expected_lifetimes": 12.4, "events_mean": 12.0, "transits": "timed",
+        "loss_time": {"lost_fraction": 0.25, "restricted_mean": 6000.0, "p05": 3600.0,
+                      "p50": 7200.0},
+        "coverage_mean": {"mean": 0.97, "ci": [0.96, 0.98]},
+        "qoc_mean": {"mean": 0.8, "ci": [0.79, 0.81]},
+        "survival": {"fraction": [1.0, 0.75], "ci_low": [0.96, 0.66], "ci_high": [1.0, 0.82]},
+        "recovery_time": {"events": 1200, "mean": 20.0, "p50": 19.5, "p95": 35.25, "max": 60.0},
+    }
+    text = mission_verdict(mission)
+    assert "75.00 % of sorties" in text and "1.00 h in the worst 5 %" in text
+    assert "19.50 s later" in text and "35.25 s" in text
+    cells = {row[0]: row[1] for row in mission_table(mission).rows}
+    assert cells["full coverage kept to the end"] == "0.7500"
+    assert cells["recovery time p50 / p95 (s)"] == "19.50 / 35.25"

@@ -105,6 +105,11 @@ def write_report(run_dir: Path) -> list[Path]:
         front.append(comms_table(comms))
         specs += comms_specs(comms)
     summary = verdict(run, transit)
+    mission = run.summary.get("mission")
+    if mission:  # sorties (SPEC 8) lead; the plain batch at t = 0 follows
+        from .mission import mission_table, mission_verdict, secondary
+        front.insert(0, mission_table(mission))
+        summary = mission_verdict(mission) + " " + secondary(summary)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
     rendered: list[dict] = []

@@ -116,8 +116,10 @@ def _mission_specs(mission: dict) -> list[FigureSpec]:
             f"failures per sortie on average): the share of sorties whose plan still gives "
             f"full coverage at each time, with its 95 % Wilson band. "
             f"{100 * loss['lost_fraction']:.1f} % lose it before the end; the restricted "
-            f"mean time to the first loss is {loss['restricted_mean'] / 3600:.2f} h. Transits "
-            f"are instantaneous in sorties: a mover covers its new cell at once.",
+            f"mean time to the first loss is {loss['restricted_mean'] / 3600:.2f} h. "
+            + ("Movers fly: coverage waits for their arrival (figure below)."
+               if mission.get("transits") == "timed" else
+               "Transits are instantaneous in sorties: a mover covers its new cell at once."),
             lambda fig: figures.survival_curve(mission, fig=fig)),
         FigureSpec(
             "fig-coverage-time", "Coverage over the sortie",

@@ -1,0 +1,72 @@
+"""The report's part for sorties (SPEC 8): with a ``mission:`` config the sortie is the
+question, so its numbers lead -- a sentence and a table from the ``mission`` block of
+``summary.json`` -- and the plain batch at ``t = 0`` follows as the secondary result."""
+
+from __future__ import annotations
+
+from .tables import Table, _f, _interval
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h"
+
+
+def mission_verdict(mission: dict) -> str:
+    """The sortie's headline in a sentence."""
+    loss = mission["loss_time"]
+    hours = mission["duration_s"] / 3600
+    survived = 1 - loss["lost_fraction"]
+    text = (f"Over {mission['trials']:,} sorties of {hours:g} h (UAV lifetimes exponential, "
+            f"mean {mission['mtbf_s']:g} s: {mission['failures_mean']:.1f} failures per sortie "
+            f"on average), {100 * survived:.2f} % of sorties kept a plan with full coverage to "
+            f"the end; the first loss came after {_hours(loss['p05'])} in the worst 5 % of "
+            f"sorties (restricted mean {_hours(loss['restricted_mean'])}). Averaged over the "
+            f"sortie, coverage was {mission['coverage_mean']['mean']:.4f} and QoC "
+            f"{mission['qoc_mean']['mean']:.4f}")
+    rec = mission.get("recovery_time")
+    if rec and rec["events"]:
+        text += (f"; after a failure, the movers were all in place {rec['p50']:.2f} s later "
+                 f"at the median event and within {rec['p95']:.2f} s at 95 % of events.")
+    else:
+        text += " (transits instantaneous: a mover covers its new cell at once)."
+    return text
+
+
+def secondary(verdict: str) -> str:
+    """The plain run's sentence, introduced as the batch at ``t = 0``."""
+    return "The failures at t = 0 alone (the plain run, secondary here): " + verdict[0].lower() + verdict[1:]
+
+
+def mission_table(mission: dict) -> Table:
+    """The sortie's numbers, first among the tables."""
+    loss, cov, qoc = mission["loss_time"], mission["coverage_mean"], mission["qoc_mean"]
+    at_end = mission["survival"]
+    rows = [
+        ["sorties", f"{mission['trials']:,}", ""],
+        ["duration / MTBF (s)", f"{mission['duration_s']:g} / {mission['mtbf_s']:g}", ""],
+        ["full coverage kept to the end", _f(at_end["fraction"][-1]),
+         _interval(at_end["ci_low"][-1], at_end["ci_high"][-1])],
+        ["loss time p05 / p50 (s)", f"{loss['p05']:g} / {loss['p50']:g}",
+         "censored at the duration"],
+        ["loss time, restricted mean (s)", f"{loss['restricted_mean']:.0f}", ""],
+        ["coverage, time average", _f(cov["mean"]), _interval(*cov["ci"])],
+        ["QoC, time average", _f(qoc["mean"]), _interval(*qoc["ci"])],
+        ["failures per sortie", _f(mission["failures_mean"], 2),
+         f"expected {mission['failures_expected_lifetimes']:.2f} from lifetimes"],
+        ["events per sortie", _f(mission["events_mean"], 2), ""],
+    ]
+    rec = mission.get("recovery_time")
+    if rec and rec["events"]:
+        rows.append(["recovery time p50 / p95 (s)", f"{rec['p50']:.2f} / {rec['p95']:.2f}",
+                     f"mean {rec['mean']:.2f}, max {rec['max']:.2f}, {rec['events']:,} events"])
+    timed = mission.get("transits") == "timed"
+    return Table(
+        "table-mission", "The sortie (SPEC 8)", ["quantity", "value", "95 % interval / note"],
+        rows,
+        note=("Each failure is an event at which the recovery rules run on the fleet as "
+              "planned then. Loss time: the first event after which the plan lacks full "
+              "coverage. " + ("Movers fly (transit times): a leaf counts as covered once a "
+                              "UAV planned over it has arrived; recovery time is an event's "
+                              "latest arrival minus its time."
+                              if timed else "Transits are instantaneous (transitions: "
+                              "enabled: false).")))
