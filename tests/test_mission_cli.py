@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -70,6 +71,8 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     assert "fig-survival" in html and "fig-coverage-time" in html
     # A run of sorties leads with the sortie; the plain batch at t = 0 comes second.
     assert html.index("table-mission") < html.index("table-headline")
+    listed = re.findall(r'href="#(fig-[a-z-]+)"', html)  # the figures' list, in order
+    assert listed[:2] == ["fig-survival", "fig-coverage-time"] and len(listed) > 2
     assert html.index("sorties of 1 h") < html.index("The failures at t = 0 alone")
 
 

@@ -20,7 +20,6 @@ import numpy as np
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.mission import run_sorties
 from ..engine.tables import Tables
-from ..util.cache import cache_dir
 from .model import Model
 from .stats import mean_bounds, wilson_interval
 
@@ -153,7 +152,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     """Every sortie of ``model``'s config (``mission:`` set): totals for the summary (and
     the sorties still fully covered at the times ``at``, for the gate). With transitions,
     movers fly: their class tables are built first (or read from the cache folder
-    ``cache``; default the user's, :func:`mcres.util.cache.cache_dir`)."""
+    ``cache``, :mod:`mcres.util.cache`, and left there; None: no cache)."""
     config = model.config
     mission = config.mission
     trials = config.run.trials if trials is None else trials
@@ -164,7 +163,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     ftables = build_failure_tables(model.packing)
     totals = MissionTotals(mission.duration_s, n, tuple(at), timed=model.timed)
     t_tables = time.perf_counter()
-    flights, phase = _flights(model, cache_dir() if cache is None else cache)
+    flights, phase = _flights(model, cache)
     if flights is not None:
         totals.timings["flight_tables"] = round(time.perf_counter() - t_tables, 3)
     random_phase = flights is not None and model.motion.failure_phase is None

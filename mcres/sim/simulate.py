@@ -124,7 +124,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         simulator.save_tables(cache)
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
-    return RunResult(config, model, points, provenance, mission=_mission(model),
+    return RunResult(config, model, points, provenance, mission=_mission(model, cache),
                      comms=_comms(model))
 
 
@@ -146,14 +146,14 @@ def _simulate_distributed(model: Model, simulator: Simulator, checkpointed: bool
     return RunResult(config, model, points, provenance)
 
 
-def _mission(model: Model) -> dict | None:
+def _mission(model: Model, cache: Path | None = None) -> dict | None:
     """The sorties of a ``mission:`` config (SPEC 8), summarised; None without one."""
     if model.config.mission is None:
         return None
     from .mission import mission_summary, run_mission
 
     tables = model.tables
-    return mission_summary(model.config, run_mission(model), tables.total_weight,
+    return mission_summary(model.config, run_mission(model, cache=cache), tables.total_weight,
                            tables.total_weight * 2 ** (tables.levels - 1))
 
 
@@ -202,7 +202,7 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
     return RunResult(config, plan.points[0].model, points, provenance,
                      point_models=[d.model for d in plan.points],
                      design=[d.fields() for d in plan.points],
-                     mission=_mission(plan.points[0].model),
+                     mission=_mission(plan.points[0].model, cache),
                      comms=_comms(plan.points[0].model))
 
 

@@ -109,6 +109,8 @@ def write_report(run_dir: Path) -> list[Path]:
     if mission:  # sorties (SPEC 8) lead; the plain batch at t = 0 follows
         from .mission import mission_table, mission_verdict, secondary
         front.insert(0, mission_table(mission))
+        lead = [spec for spec in specs if spec.id in ("fig-survival", "fig-coverage-time")]
+        specs = lead + [spec for spec in specs if spec not in lead]
         summary = mission_verdict(mission) + " " + secondary(summary)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
