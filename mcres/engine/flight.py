@@ -56,12 +56,17 @@ def build_flight_tables(packing, tables: Tables, sortie_tables) -> FlightTables:
                         jnp.asarray(rates(sortie_tables.motion)), tuple(xs), tuple(ys))
 
 
-def positions(ft: FlightTables, n: int, grids: list):
-    """Per UAV its planned level (0: failed), cell centre x and y (half leaf sides)."""
-    lvl = jnp.zeros(n, jnp.int32)
-    x = jnp.zeros(n, jnp.int32)
-    y = jnp.zeros(n, jnp.int32)
-    for lv, (g, gx, gy) in enumerate(zip(grids, ft.cell_x, ft.cell_y), start=1):
+def positions(ft: FlightTables, n: int, grids: list, leaf_pos: jax.Array):
+    """Per UAV its planned level (0: failed), cell centre x and y (half leaf sides).
+
+    Nobody moves down to level 1, so a UAV still on the leaf grid sits over its own leaf
+    (``leaf_pos``: its flat index there): a gather, not a scatter, for most of the fleet.
+    """
+    at_leaf = grids[0].ravel()[leaf_pos] >= 0
+    lvl = jnp.where(at_leaf, 1, 0).astype(jnp.int32)
+    x = ft.cell_x[0].ravel()[leaf_pos]
+    y = ft.cell_y[0].ravel()[leaf_pos]
+    for lv, (g, gx, gy) in enumerate(zip(grids[1:], ft.cell_x[1:], ft.cell_y[1:]), start=2):
         ids = g.ravel().astype(jnp.int32)
         at = jnp.where(ids >= 0, ids, n)  # no UAV: dropped
         lvl = lvl.at[at].set(lv, mode="drop")
@@ -129,7 +134,10 @@ def earliest(tables: Tables, grids: list, arrive) -> list:
     n = tables.n
     out, best = [], None
     for lv, g in enumerate(grids, start=1):
-        here = jnp.where(g >= 0, arrive[jnp.clip(g, 0, n - 1).astype(jnp.int32)], jnp.inf)
+        if lv == 1:  # nobody moves to level 1: its UAVs have been there from t = 0
+            here = jnp.where(g >= 0, 0.0, jnp.inf)
+        else:
+            here = jnp.where(g >= 0, arrive[jnp.clip(g, 0, n - 1).astype(jnp.int32)], jnp.inf)
         here = _spread(here, lv - 1)
         best = here if best is None else jnp.minimum(best, here)
         out.append(best)

@@ -138,7 +138,7 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         known = c.known | ((times == now[:, None]) & go[:, None])
         closed = _close(tables, grid, c, now, now)
         grids, out = advance_batch(tables, c.grids, known)
-        where = jax.vmap(lambda g: fl.positions(ft, n, g))(grids)
+        where = jax.vmap(lambda g: fl.positions(ft, n, g, tables.leaf_pos))(grids)
         legs = jax.vmap(lambda *a: fl.legs(ft, N, *a))(c.where, where, c.arrive, c.refs,
                                                         now, delay)
         # Most events move one or two UAVs: their legs are gathered into a few slots (all n
@@ -160,7 +160,7 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
             loss_time=jnp.asarray(duration, f32),
             cov_at=jnp.full(grid.shape, total, jnp.int32),
             qual_at=jnp.full(grid.shape, top, jnp.int32), events=jnp.int32(0),
-            moves=jnp.zeros(3, jnp.int32), where=fl.positions(ft, n, grids),
+            moves=jnp.zeros(3, jnp.int32), where=fl.positions(ft, n, grids, tables.leaf_pos),
             arrive=jnp.zeros(n, f32),
             refs=jnp.full(L, -1, jnp.int32).at[0].set(p.astype(jnp.int32)),
             recovery=jnp.full(n, -1.0, f32), missing=jnp.bool_(False))
