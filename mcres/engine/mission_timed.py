@@ -53,8 +53,9 @@ def _close(tables: Tables, grid, c: _Carry, t1, grid_end) -> _Carry:
         E = fl.earliest(tables, c.grids, c.arrive)
         late, lost_q = fl.interval(tables, E, c.t, t1)
         inside = (grid >= c.t) & (grid < grid_end)
-        lo = jnp.searchsorted(grid, c.t, side="left")
-        hi = jnp.searchsorted(grid, jnp.minimum(grid_end, fl.settle(E)), side="left")
+        # First grid index at or after a time, as a count (a binary search is a loop).
+        lo = (grid < c.t).sum()
+        hi = (grid < jnp.minimum(grid_end, fl.settle(E))).sum()
         k = jnp.minimum(lo, grid.shape[0] - 1)
         cov, qual = fl.sample(tables, E, grid[k])
         first = (jnp.arange(grid.shape[0]) == k) & (hi > lo)
