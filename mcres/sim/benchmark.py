@@ -168,7 +168,8 @@ def mission_bench(model: Model, trials: int, repeats: int) -> dict:
     seconds = _median_seconds(lambda: run_mission(model, trials, seed), repeats)
     return {"mission_trials_per_s": round(trials / seconds, 1), "mission_trials": trials,
             "mission_events_mean": round(first.events / first.trials, 2),
-            "mission_first_pass_s": round(compile_s, 3), "mission_transits": "instantaneous"}
+            "mission_first_pass_s": round(compile_s, 3),
+            "mission_transits": "timed" if first.timed else "instantaneous"}
 
 
 def main_job_seconds(config_path: Path, trials: int) -> dict:

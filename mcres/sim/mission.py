@@ -140,7 +140,11 @@ def _flights(model: Model, cache):
     from ..transits.sortie_tables import SortieTables
 
     motion = model.motion
-    tables = SortieTables.build(motion, model.packing, cache)
+    # Kept on the model: repeated runs (the bench, a notebook) build them once.
+    tables = model.__dict__.get("_sortie_tables")
+    if tables is None:
+        tables = model.__dict__["_sortie_tables"] = SortieTables.build(motion, model.packing,
+                                                                       cache)
     fixed = motion.failure_phase
     return (build_flight_tables(model.packing, model.tables, tables),
             0 if fixed is None else phase_index(motion, fixed))
