@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from .rules import Cell, Fleet, Outcome, outcome, recover
+from .rules import Cell, Fleet, Outcome, centre, outcome, recover
 
 
 @dataclass
@@ -111,3 +111,51 @@ def recover_heard(packing, vehicle, comms, failed) -> tuple[Outcome, Heard]:
     result = outcome(fleet)
     result.moves = list(planned.moves)
     return result, heard
+
+
+def heard_transits(packing, motion, outcome: Outcome, heard: Heard, row0: int) -> dict:
+    """Transit times of a batch at ``t = 0`` over the radio, mover by mover (SPEC 6 and 9).
+
+    ``outcome``: the rules' plan (:func:`recover_heard`'s result: failed UAVs off, unreached
+    movers back on their leaves); ``heard``: its radio; ``row0``: level 1's phase at the
+    failures, as an index on the phase grid. A reached mover breaks off at its
+    ``heard.break_off`` time ``b``, at level 1's phase then, and its destination level's
+    reference ``psi`` (chosen on the grid relative to ``t = 0``) is ``psi + omega_l b`` seen
+    from ``b``. Both phase advances are rounded to the grid, as the engine's tables need.
+    Returns ``{"recovery_time", "distance", "phases"}`` (seconds from the failure, metres,
+    level -> the chosen psi index).
+    """
+    import math
+
+    from ..transits.motion import OVERSAMPLE
+    from .transits import earliest_arrivals
+
+    N, a, v = motion.phase_grid, packing.leaf_side, motion.speed
+
+    def steps(level: int, b: float) -> int:
+        return int(round(v / motion.radius[level - 1] * b * N / (2 * math.pi))) % N
+
+    by_level: dict[int, list[int]] = {}
+    for u, level in enumerate(outcome.level):
+        if level >= 2 and heard.break_off.get(u) is not None:
+            by_level.setdefault(level, []).append(u)
+    r1, h1 = motion.radius[0], motion.altitude[0]
+    latest, distance, phases = 0.0, 0.0, {}
+    for level, uavs in sorted(by_level.items()):
+        options = {}
+        for u in uavs:
+            b = heard.break_off[u]
+            phi = 2 * math.pi * ((row0 + steps(1, b)) % N) / N
+            cx, cy = centre(level, outcome.cell[u])
+            lx, ly = centre(1, tuple(int(x) for x in packing.cells[0][u]))
+            arrivals = earliest_arrivals(
+                (r1 * math.cos(phi), r1 * math.sin(phi), h1, phi + math.pi / 2),
+                ((cx - lx) * a / 2, (cy - ly) * a / 2), motion.radius[level - 1],
+                motion.altitude[level - 1], v, motion.turn_radius, motion.climb, N, OVERSAMPLE)
+            options[u] = (b, steps(level, b), [t for t, _, _ in arrivals])
+        worst = [max(b + T[(p + s) % N] for b, s, T in options.values()) for p in range(N)]
+        best = min(range(N), key=lambda p: (worst[p], p))
+        phases[level] = best
+        latest = max(latest, worst[best])
+        distance += sum(v * T[(best + s) % N] for _, s, T in options.values())
+    return {"recovery_time": latest, "distance": distance, "phases": phases}
