@@ -21,9 +21,8 @@ comms:
   heartbeat_s: 1.0
   timeout_beats: 3        # detection 3 s after a failure
   hop_latency_s: 0.2
-  sweep:                  # one Monte-Carlo point per value (leaf side 80 m, diagonal 113 m)
-    param: range_m
-    values: [60, 100, 150, 300, 600, 910, 1200]
+# One point per radio range (leaf side 80 m, diagonal 113 m), each with its radio estimates.
+sweep: {param: comms.range_m, values: [60, 100, 150, 300, 600, 910, 1200]}
 run: {trials: 2000, seed: 0}
 # The CI gate over radio links: at 1000 m every failure is heard and every mover reached.
 expect:

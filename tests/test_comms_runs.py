@@ -19,7 +19,7 @@ from mcres.engine.failures import build_failure_tables, sampler
 from mcres.engine.rules import recover_batch
 from mcres.reference.comms import recover_heard as reference_heard
 from mcres.sim.model import Model
-from mcres.sim.radio_mc import comms_summary, run_comms
+from mcres.sim.radio_mc import run_comms
 from mcres.sim.simulator import Simulator
 
 TRIALS = 256
@@ -34,7 +34,7 @@ def test_everyone_linked_matches_the_plain_run(uh_config):
     successes and covered weight are the plain headline's, and nothing goes unheard."""
     model = _with(uh_config.with_run(trials=TRIALS), range_m=1e5, heartbeat_s=1,
                   timeout_beats=1)
-    (point,) = run_comms(model, TRIALS, seed=3)
+    point = run_comms(model, TRIALS, seed=3, times=False)
     plain = Simulator(Model(uh_config)).run_point(0, TRIALS, 3)
     assert point["trials"] == plain.trials == TRIALS
     assert point["success"] == plain.success
@@ -69,22 +69,37 @@ def test_monte_carlo_rows_match_the_reference(uh_config):
     assert seen > 0
 
 
-def test_sweep_compiles_once_and_summarises(uh_config):
-    model = _with(uh_config, range_m=1000, heartbeat_s=1, timeout_beats=3, hop_latency_s=0.5,
-                  sweep={"param": "range_m", "values": [60, 100, 1200]})
+def test_a_comms_sweep_is_an_ordinary_sweep(uh_config):
+    """`sweep: {param: comms.range_m}` (issue 17 item 6): one point per range, each with its
+    own radio estimates (recovery time from the failure among them); the radio's program
+    compiles once for the sweep; the plain points stay the plain run's."""
+    from mcres.sim.simulate import simulate
+
+    config = type(uh_config).model_validate({
+        **uh_config.model_dump(exclude={"sweep", "expect"}),
+        "comms": {"range_m": 1000, "heartbeat_s": 1, "timeout_beats": 3, "hop_latency_s": 0.5},
+        "sweep": {"param": "comms.range_m", "values": [60, 100, 1200]}})
     before = run_heard._cache_size()
-    totals = run_comms(model, 64, seed=0)
+    result = simulate(config, trials=64, seed=0)
     assert run_heard._cache_size() - before <= 1  # one program for the whole sweep
-    s = comms_summary(model.config, totals, model.tables.total_weight)
+    s = result.comms
     assert s["paper_bound_m"] == pytest.approx(np.sqrt(2) * 640)
-    assert s["meets_paper_bound"] is True
+    assert s["meets_paper_bound"] is True and s["sweep"]["param"] == "comms.range_m"
     r60, r100, r1200 = s["sweep"]["points"]
+    assert [p["values"] for p in (r60, r100, r1200)] == [{"comms.range_m": v}
+                                                         for v in (60, 100, 1200)]
     # 60 m is less than a leaf side: nobody is linked, every failure is a hole.
     assert r60["undetected_rate"] == 1.0 and r60["success_rate"]["mean"] == 0.0
-    assert r60["news_latency_mean_s"] is None
+    assert r60["news_latency_mean_s"] is None and r60["recovery_time"]["p95"] == 0
     assert r1200["meets_paper_bound"] and not r100["meets_paper_bound"]
     assert r1200["undetected_rate"] == 0.0 and r1200["success_rate"]["mean"] == 1.0
     assert r100["news_latency_mean_s"] >= 3.0
+    for p in (r100, r1200, s):  # counted from the failure: the detection delay is in it
+        rt = p["recovery_time"]
+        assert 3.0 < rt["p05"] <= rt["p50"] <= rt["p95"] and p["distance_mean"] > 0
+    # Same trials, same plain estimates at every point: the radio does not touch them.
+    plain = [pt["success"]["count"] for pt in result.summary()["points"]]
+    assert len(plain) == 4 and all(x == plain[0] for x in plain)
 
 
 def _run_check(tmp_path, config: dict) -> subprocess.CompletedProcess:
@@ -99,7 +114,7 @@ def test_gate_judges_undetected_rate(tmp_path):
 
     config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
     config["comms"]["range_m"] = 60  # links nobody: every failure undetected
-    config["comms"].pop("sweep")
+    config.pop("sweep")
     done = _run_check(tmp_path, config)
     assert done.returncode == 1, done.stdout + done.stderr
     assert "undetected_rate" in done.stdout and "FAIL" in done.stdout
@@ -109,18 +124,25 @@ def test_gate_judges_undetected_rate(tmp_path):
 
 
 def test_summary_json_has_the_comms_block(tmp_path):
+    """`mcres run` of uh_radio.yaml's layout (two of its ranges, to keep the test short): the
+    comms block per sweep point and the report's table and range figure."""
     from test_comms import CONFIGS
 
+    config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
+    assert config["sweep"]["param"] == "comms.range_m"
+    config["sweep"]["values"] = [100, 1200]
+    path = tmp_path / "radio.yaml"
+    path.write_text(yaml.safe_dump(config))
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "mcres.cli", "run",
-                           str(CONFIGS / "uh_radio.yaml"), "--trials", "128", "--out",
-                           str(out)], capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(path), "--trials",
+                           "64", "--out", str(out)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     comms = json.loads((out / "summary.json").read_text())["comms"]
-    assert [p["range_m"] for p in comms["sweep"]["points"]] == [60, 100, 150, 300, 600, 910,
-                                                                 1200]
+    assert [p["range_m"] for p in comms["sweep"]["points"]] == [100, 1200]
+    assert all(p["recovery_time"]["mean"] > 3.0 for p in comms["sweep"]["points"])
     html = (out / "report.html").read_text()
     assert "fig-comms-range" in html and "meets the paper&#39;s bound" in html
+    assert "recovery time p95 (s)" in html
 
 
 def test_without_comms_nothing_changes(uh_config):

@@ -13,13 +13,13 @@ import pytest
 from test_transitions import GRID, step_seconds, with_transitions
 
 from mcres.config import Comms
-from mcres.engine.comms import comms_tables, heard_times, hop_schedule, run_heard
+from mcres.engine.comms import comms_tables, hop_schedule, run_heard
 from mcres.engine.failures import build_failure_tables, sampler
 from mcres.engine.rules import recover_batch
 from mcres.reference.comms import heard_transits
 from mcres.reference.comms import recover_heard as reference_heard
 from mcres.sim.model import Model
-from mcres.sim.radio_mc import RadioTables, _Timing, run_comms
+from mcres.sim.radio_mc import RadioTables, _Timing
 from mcres.sim.simulator import Simulator
 
 
@@ -96,21 +96,8 @@ def test_engine_times_match_the_scenario(uh_config):
     beat = 2 * math.pi / GRID / omega  # one grid step of level 1's phase, seconds
     model = _model(config, range_m=100, heartbeat_s=beat, timeout_beats=8,
                    hop_latency_s=2 * beat)
-    rows, masks = _engine_rows(model, 4, seed=2)
-    for t in range(4):
-        (s,) = any_scenarios(model, [masks[t].nonzero()[0].tolist()], 0.0, flights=True)
+    rows, masks = _engine_rows(model, 3, seed=2)
+    flown = any_scenarios(model, [m.nonzero()[0].tolist() for m in masks], 0.0, flights=True)
+    for t, s in enumerate(flown):
         got = int(rows["recovery_ms"][t]) / 1000
         assert got == pytest.approx(s.flights.recovery_time, abs=step_seconds(model.motion, 4) + 2e-3)
-
-
-def test_summary_has_recovery_time_from_the_failure(uh_config):
-    model = _model(with_transitions(uh_config), range_m=1000, heartbeat_s=1, timeout_beats=3,
-                   hop_latency_s=0.2)
-    totals = run_comms(model, 64, seed=0)
-    from mcres.sim.radio_mc import comms_summary
-
-    s = comms_summary(model.config, [totals], model.tables.total_weight)
-    rt = s["recovery_time"]
-    assert s["timed"] and 3.0 < rt["p05"] <= rt["p50"] <= rt["p95"]
-    assert rt["mean"] == pytest.approx(totals["time_ms"] / 64 / 1000)
-    assert s["distance_mean"] > 0

@@ -66,9 +66,11 @@ def cmd_run(args) -> int:
         if comms is not None:  # SPEC 9: the headline over radio links, one line per point
             print(f"\nover radio links (paper's bound sqrt(2) r_L = {comms['paper_bound_m']:.1f} m):")
             for p in [comms] + (comms["sweep"]["points"] if comms["sweep"] else []):
+                rt = p.get("recovery_time")
                 print(f"  range {p['range_m']:g} m: success {p['success_rate']['mean']:.4f}, "
                       f"undetected {p['undetected_rate']:.4f}, unreached "
-                      f"{p['unreached_rate']:.4f}, max hops {p['max_hops']}")
+                      f"{p['unreached_rate']:.4f}, max hops {p['max_hops']}"
+                      + (f", recovery {rt['mean']:.2f} s (p95 {rt['p95']:g} s)" if rt else ""))
         print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
               f"{result.provenance['wall_s']:.1f} s; results in {out}/")
         print("time: " + ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds

@@ -57,6 +57,11 @@ METRICS: dict[str, MetricName] = {
                                   "linked to (SPEC 9)", comms=True),
     "unreached_rate": MetricName("mean over trials of the share of movers the news never "
                                  "reaches (SPEC 9)", comms=True),
+    "radio_recovery_time_mean": MetricName("mean recovery time over radio links, from the "
+                                           "failure (detection and relay in it), seconds",
+                                           timed=True, comms=True),
+    "radio_recovery_time_p95": MetricName("95th percentile of the recovery time over radio "
+                                          "links, seconds", timed=True, comms=True),
 }
 
 

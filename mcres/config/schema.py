@@ -144,11 +144,6 @@ class Mission(_Model):
                           "of one UAV, s")
 
 
-class CommsSweep(_Model):
-    param: Literal["range_m", "heartbeat_s", "timeout_beats", "hop_latency_s"]
-    values: list[FiniteFloat] = Field(min_length=1)
-
-
 class Comms(_Model):
     """SPEC 9: failures are learnt over radio links between neighbours, not at once by all."""
 
@@ -159,30 +154,6 @@ class Comms(_Model):
                                "counts as failed")
     hop_latency_s: float = Field(0.0, ge=0, allow_inf_nan=False, description="relay delay "
                                  "per hop, s")
-    # One Monte-Carlo point per value of one comms parameter (SPEC 9's figure of success
-    # against radio range); inside the block because the radio pass runs on the headline
-    # config, so a top-level sweep could not vary it.
-    sweep: "CommsSweep | None" = None
-
-    @model_validator(mode="after")
-    def _sweep_values_valid(self) -> "Comms":
-        if self.sweep is not None:
-            for value in self.sweep.values:
-                self.at(value)
-        return self
-
-    def at(self, value: float) -> "Comms":
-        """This block with the swept parameter at ``value`` (and no sweep)."""
-        name = self.sweep.param
-        point = {**self.model_dump(exclude={"sweep"}), name: value}
-        if name == "timeout_beats":
-            if value != int(value):
-                raise ValueError(f"sweep value {value:g}: timeout_beats must be a whole number")
-            point[name] = int(value)
-        try:
-            return Comms.model_validate(point)
-        except ValidationError as err:
-            raise ValueError(f"sweep value {value:g}: {err.errors()[0]['msg']}") from None
 
     @property
     def detection_delay(self) -> float:
@@ -423,14 +394,12 @@ def _check_sweep_path(config: Config, path: str) -> None:
     if parts[0] in UNSWEEPABLE:
         raise ValueError(f"sweep.param {path!r}: {parts[0]} cannot be swept "
                          f"(sweepable: any single value outside {', '.join(UNSWEEPABLE)})")
-    # The sorties and the radio pass run on the headline config beside the trials, so a
-    # design point's own mission: or comms: values would change nothing it reports.
+    # The sorties run on the headline config beside the trials, so a design point's own
+    # mission: values would change nothing it reports. (A point's comms: values are its
+    # own: the radio pass runs every point of a sweep.)
     if parts[0] == "mission":
         raise ValueError(f"sweep.param {path!r}: sorties run on the headline config only; "
                          "mission.* cannot be swept yet")
-    if parts[0] == "comms":
-        raise ValueError(f"sweep.param {path!r}: sweep the radio inside its block, "
-                         "comms.sweep: {param, values}")
     if parts[0] == "failures" and len(parts) == 2 and parts[1] not in SWEEPABLE[config.failures.model]:
         allowed = ", ".join(f"failures.{p}" for p in SWEEPABLE[config.failures.model])
         raise ValueError(f"sweep.param {path!r} is not a parameter of the "

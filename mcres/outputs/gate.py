@@ -31,6 +31,7 @@ import time
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Callable
 
 import numpy as np
@@ -194,7 +195,16 @@ COMMS_BOUNDS: dict[str, Callable] = {
 }
 
 
-COMMS_METRICS = {"undetected_rate": "undetected", "unreached_rate": "unreached"}
+COMMS_METRICS = {"undetected_rate": "undetected", "unreached_rate": "unreached",
+                 "radio_recovery_time_mean": "recovery_time_mean",
+                 "radio_recovery_time_p95": "recovery_time_p95"}
+
+# The radio's recovery times are folded as the plain accumulator folds them (same fields),
+# so the plain bounds apply to them as they are.
+for _name, _bounds in (("recovery_time_mean", _recovery_time_mean),
+                       ("recovery_time_p95", _recovery_time_p95)):
+    COMMS_BOUNDS[_name] = (lambda totals, c, f=_bounds: f(SimpleNamespace(**totals), None,
+                                                         None, c))
 
 
 @dataclass(frozen=True)
@@ -306,7 +316,8 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
         # Sorties are keyed by index too: n of them from scratch are the first n of any run.
         headline = where(0)[0].model
         totals = run_mission(headline, n, seed, at=at) if sorties else None
-        radio = (run_comms(headline, n, seed, headline_only=True)[0]
+        radio_timed = any(metric.startswith("radio_recovery") for metric, _ in metrics)
+        radio = (run_comms(headline, n, seed, times=radio_timed)
                  if any(metric in COMMS_METRICS for metric, _ in metrics) else None)
         verdicts = []
         for e, (metric, level), key in zip(expect, metrics, keys):

@@ -25,7 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..engine.comms import CommsTables, heard_times, hop_schedule, neighbour_table, run_heard
+from ..engine.comms import (
+    CommsTables,
+    heard_times,
+    hop_schedule,
+    neighbour_table,
+    run_heard,
+)
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.rules import recover_batch
 from ..transits.classes import ClassTables, build_mover_tables
@@ -65,12 +71,13 @@ def _empty_totals() -> dict:
 
 def run_comms(model: Model, trials: int | None = None, seed: int | None = None,
               chunk_size: int = COMMS_CHUNK, comms=None, width: int | None = None,
-              radio: RadioTables | None = None, failures=None) -> dict:
+              radio: RadioTables | None = None, failures=None, times: bool = True) -> dict:
     """Totals of one comms setting (default the model's ``comms:``) over ``trials``: sums over
     the trials (integers, the per-trial undetected and unreached shares with their squares,
     and with transitions the recovery times from the failure and their histogram).
     ``width``: the neighbour table's (a sweep passes its widest, for one compile);
-    ``failures``: a failure setting other than the model's (a design point's)."""
+    ``failures``: a failure setting other than the model's (a design point's); ``times``:
+    whether to time the transits (a timed config's, unless the caller needs none)."""
     config = model.config
     comms = config.comms if comms is None else comms
     failures = config.failures if failures is None else failures
@@ -80,7 +87,7 @@ def run_comms(model: Model, trials: int | None = None, seed: int | None = None,
     fail, params = sampler([failures], n)
     ftables = build_failure_tables(packing)
     ct = CommsTables(jnp.asarray(neighbour_table(packing, config.vehicle, comms.range_m, width)))
-    timing = _Timing(model, comms, radio or RadioTables()) if model.timed else None
+    timing = _Timing(model, comms, radio or RadioTables()) if times and model.timed else None
     size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))
     key = jax.random.key(seed)
     sums = _empty_totals()
@@ -131,7 +138,9 @@ class _Timing:
             at = c >= 0
             flat_codes.append(c[at])
             flat_rows.append(((row[:, None] + self.host_steps[0][h]) % self.N)[at])
-        self.classes.fill(np.concatenate(flat_codes)[:, None], np.concatenate(flat_rows))
+        flat_codes = np.concatenate(flat_codes)
+        if len(flat_codes):
+            self.classes.fill(flat_codes[:, None], np.concatenate(flat_rows))
         pool, index, lookup = self.classes.device()
         out = jax.device_get(heard_times(pool, index, lookup, tuple(codes), tuple(hops),
                                          jnp.asarray(row), self.breaks, self.steps,

@@ -163,7 +163,19 @@ def _comms(model: Model) -> dict | None:
         return None
     from .radio_mc import comms_summary, run_comms
 
-    return comms_summary(model.config, run_comms(model), model.tables.total_weight)
+    return comms_summary(model.config, [run_comms(model)], model.tables.total_weight)
+
+
+def _design_comms(config: Config, plan) -> dict | None:
+    """The radio pass of every point of a design sweep (a ``sweep:`` over ``comms.*`` among
+    them), each on its own config's ``comms:``; None without ``comms:``."""
+    if config.comms is None:
+        return None
+    from .radio_mc import comms_summary, design_comms
+
+    axes = ", ".join(a.param for a in config.sweep_axes)
+    totals = design_comms(plan, config.run.trials, config.run.seed)
+    return comms_summary(config, totals, plan.points[0].model.tables.total_weight, axes)
 
 
 def _simulate_design(config: Config, progress: bool, devices: list | None,
@@ -203,7 +215,7 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
                      point_models=[d.model for d in plan.points],
                      design=[d.fields() for d in plan.points],
                      mission=_mission(plan.points[0].model),
-                     comms=_comms(plan.points[0].model))
+                     comms=_design_comms(config, plan))
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,

@@ -1,4 +1,5 @@
-"""The figure of a sweep of radio range (SPEC 9), from the ``comms`` block of ``summary.json``."""
+"""The figure of a sweep over ``comms.range_m`` (SPEC 9), from the ``comms`` block of
+``summary.json``."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from .style import BAND_ALPHA, TIME_COLOUR, _figure, _styled, level_colour
 
 @_styled
 def comms_range(comms: dict, fig: FigureBase | None = None) -> FigureBase:
-    """Success rate (with its Wilson band) and the detection-plus-relay latency against the
-    radio range of a ``comms.sweep`` over ``range_m``."""
+    """Success rate (with its Wilson band) and the recovery time (or, untimed, the
+    detection-plus-relay latency) against the radio range of a sweep over ``comms.range_m``."""
     points = sorted(comms["sweep"]["points"], key=lambda p: p["range_m"])
     r = np.array([p["range_m"] for p in points])
     rate = np.array([p["success_rate"]["mean"] for p in points])
@@ -30,11 +31,18 @@ def comms_range(comms: dict, fig: FigureBase | None = None) -> FigureBase:
     ax.grid(True, color="0.92", lw=0.5)
     ax.set_axisbelow(True)
     twin = ax.twinx()
-    latency = [np.nan if p["news_latency_mean_s"] is None else p["news_latency_mean_s"]
-               for p in points]
-    twin.plot(r, latency, "s--", color=TIME_COLOUR, lw=1.0, ms=3,
-              label="detection + relay, mean (s)")
-    twin.set_ylabel("detection + relay (s)")
+    if comms.get("timed"):  # recovery time from the failure: detection, relay and flight
+        for q, style, label in (("mean", "s--", "recovery time, mean (s)"),
+                                ("p95", "^:", "recovery time, p95 (s)")):
+            twin.plot(r, [p["recovery_time"][q] for p in points], style, color=TIME_COLOUR,
+                      lw=1.0, ms=3, label=label)
+        twin.set_ylabel("recovery time from the failure (s)")
+    else:
+        latency = [np.nan if p["news_latency_mean_s"] is None else p["news_latency_mean_s"]
+                   for p in points]
+        twin.plot(r, latency, "s--", color=TIME_COLOUR, lw=1.0, ms=3,
+                  label="detection + relay, mean (s)")
+        twin.set_ylabel("detection + relay (s)")
     lines = ax.get_legend_handles_labels()
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="center right", frameon=False,
