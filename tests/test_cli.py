@@ -116,7 +116,13 @@ BAD = {
     "mission sweep": ("mission: {duration_s: 600, mtbf_s: 900}\n"
                       "sweep: {param: mission.mtbf_s, values: [600]}", "mission.* cannot be swept"),
     "comms sweep": ("comms: {range_m: 300, heartbeat_s: 1, timeout_beats: 3}\n"
-                    "sweep: {param: comms.range_m, values: [200]}", "comms.sweep"),
+                    "sweep: {param: comms.range_m, values: [200, -5]}",
+                    "sweep point comms.range_m = -5"),
+    "comms sweep beats": ("comms: {range_m: 300, heartbeat_s: 1, timeout_beats: 3}\n"
+                          "sweep: {param: comms.timeout_beats, values: [2.5]}",
+                          "comms.timeout_beats"),
+    "old comms sweep": ("comms: {range_m: 300, heartbeat_s: 1, timeout_beats: 3, "
+                        "sweep: {param: range_m, values: [200]}}", "comms.sweep"),
     "sortie lending": ("mission: {duration_s: 600, mtbf_s: 900}\npolicy: {lending: false}",
                        "policy.lending"),
     "grid at": ("sweep: [{param: vehicle.speed, values: [15]}, {param: failures.k, values: [1]}]"

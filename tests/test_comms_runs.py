@@ -115,9 +115,13 @@ def test_gate_judges_undetected_rate(tmp_path):
     config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
     config["comms"]["range_m"] = 60  # links nobody: every failure undetected
     config.pop("sweep")
+    # Nobody is reached, nobody flies: the radio's recovery time is 0, so ">= 3 s" fails.
+    config["expect"].append({"metric": "radio_recovery_time_p95", "op": ">=", "value": 3.0})
     done = _run_check(tmp_path, config)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert "undetected_rate" in done.stdout and "FAIL" in done.stdout
+    lines = done.stdout.splitlines()
+    assert any("undetected_rate" in line and "FAIL" in line for line in lines), done.stdout
+    assert any("radio_recovery_time_p95" in line and "FAIL" in line for line in lines)
     config.pop("comms")
     done = _run_check(tmp_path, config)
     assert done.returncode == 2 and "comms" in done.stderr
