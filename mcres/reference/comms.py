@@ -159,3 +159,88 @@ def heard_transits(packing, motion, outcome: Outcome, heard: Heard, row0: int) -
         latest = max(latest, worst[best])
         distance += sum(v * T[(best + s) % N] for _, s, T in options.values())
     return {"recovery_time": latest, "distance": distance, "phases": phases}
+
+
+@dataclass
+class HeardSortie:
+    """A sortie over radio links (SPEC 8 + 9), transits instantaneous."""
+
+    points: list[tuple[float, float, float]]  # (time, coverage, qoc) in truth after each point
+    events: int  # time points with detections
+    coverage_mean: float  # time averages over [0, duration], in truth
+    qoc_mean: float
+    loss_time: float
+    lost: bool
+    n_failures: int
+    undetected: int
+    movers: int
+    unreached: int
+    moves: list  # every event's planned moves (unreached ones included)
+
+
+def _judge(packing, level, cell, gone: set[int]) -> Outcome:
+    fleet = Fleet(packing, sorted(gone))
+    for u in fleet.active():
+        fleet.level[u], fleet.cell[u] = level[u], cell[u]
+    return outcome(fleet)
+
+
+def heard_sortie(packing, vehicle, comms, lifetimes, duration: float) -> HeardSortie:
+    """A sortie whose UAV ``u`` fails at ``lifetimes[u]`` s, its failures learnt over the
+    radio (the module docstring of :mod:`mcres.engine.comms_sorties` has the rules): time
+    points are the failure times and the detection times, in order; an event runs the rules
+    on the detected failures, from the planned state; unreached movers stay where they were,
+    and so does a mover sent onto the seat of one that stays (and so on)."""
+    from .mission import recover_from
+
+    n = len(packing.cells[0])
+    delay = comms.timeout_beats * comms.heartbeat_s
+    life = {u: float(t) for u, t in enumerate(lifetimes) if t <= duration}
+    detect_at = {u: t + delay for u, t in life.items() if t + delay <= duration}
+    level = [1] * n
+    cell = [tuple(int(v) for v in ij) for ij in packing.cells[0]]
+    happened, seen, known = set(), set(), set()
+    points, moves, last = [], [], (0.0, 1.0, 1.0)
+    events = undetected = movers = unreached = 0
+    lost, loss_time = False, float(duration)
+    coverage = qoc = 0.0
+    for now in sorted(set(life.values()) | set(detect_at.values())):
+        happened |= {u for u, t in life.items() if t <= now}
+        now_detected = sorted(u for u, t in detect_at.items() if t == now and u not in seen)
+        seen |= set(now_detected)
+        if now_detected:
+            events += 1
+            alive = set(range(n)) - happened
+            heard = hear(packing, vehicle, comms, level, cell, alive, now_detected, [])
+            undetected += len(heard.undetected)
+            if heard.detectors:
+                known |= set(heard.detectors)
+                plan = recover_from(packing, level, cell, known)
+                moves += plan.moves
+                sent = [u for u in range(n) if u not in known
+                        and (plan.level[u], plan.cell[u]) != (level[u], cell[u])]
+                heard = hear(packing, vehicle, comms, level, cell, alive, now_detected, sent)
+                stay = set(heard.unreached)
+                while True:  # a mover sent onto a seat that stays taken stays put too
+                    taken = {(level[u], cell[u]) for u in stay}
+                    more = {u for u in sent if (plan.level[u], plan.cell[u]) in taken} - stay
+                    if not more:
+                        break
+                    stay |= more
+                movers += len(sent)
+                unreached += len(heard.unreached)
+                for u in sent:
+                    if u not in stay:
+                        level[u], cell[u] = plan.level[u], plan.cell[u]
+            settled = _judge(packing, level, cell, seen)
+            if not settled.success and not lost:
+                lost, loss_time = True, now
+        truth = _judge(packing, level, cell, happened)
+        coverage += last[1] * (now - last[0])
+        qoc += last[2] * (now - last[0])
+        last = (now, truth.coverage, truth.qoc)
+        points.append(last)
+    coverage += last[1] * (duration - last[0])
+    qoc += last[2] * (duration - last[0])
+    return HeardSortie(points, events, coverage / duration, qoc / duration, loss_time, lost,
+                       len(life), undetected, movers, unreached, moves)

@@ -1,0 +1,277 @@
+"""Sorties whose failures are learnt over radio links (SPEC 8 + 9), in the engine.
+
+A sortie's time points are its failure times and its detection times ``t_f + delay``
+(``delay = timeout_beats * heartbeat_s``), in order; a loop step takes the earliest pending
+one (a ``lax.while_loop`` over a batch of trials, at most ``2 n`` steps, a finished trial's
+steps masked out). At a point:
+
+- every UAV whose failure time has come is gone **in truth** (coverage over time is judged
+  on the truth, so a failure is a hole from ``t_f`` until its event covers it);
+- the failures detected now (their detection time is now) are checked against the links of
+  the planned state before the event: nodes are the UAVs still alive in truth, at their
+  planned circle centres (x, y and the level's altitude, :func:`node_positions`; the graph
+  changes as UAVs climb, so it is a dense ``(n, n)`` distance mask per event, not a static
+  table). A failure with no alive UAV linked to it is **undetected**: the rules never learn
+  of it and its leaf stays a hole;
+- the rules run on the planned state minus every detected failure so far
+  (:func:`mcres.engine.state.advance_batch`); the news spreads over the links from the
+  detectors (frontier expansions, as :func:`mcres.engine.comms.relay`); a mover it never
+  reaches is **unreached** and stays where it was, and so does its place in the planned
+  state. A reached mover sent onto the seat an unreached one keeps is held back too (the seat
+  is not empty after all), and so on down such a chain (:func:`_hold_back`).
+
+Transits are instantaneous, as in :mod:`mcres.engine.mission`: a reached mover is over its
+new cell at the event (hop latency does not enter coverage). Loss time: the first event after
+which the planned state minus every failure whose detection time has come lacks full
+coverage (what the rules could have known then).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .comms import UNREACHED
+from .rules import _finish, _start
+from .state import advance_batch, remove_failed
+from .tables import Tables
+
+
+def node_geometry(packing, vehicle, tables: Tables) -> tuple:
+    """Host: per level, the circle centre (x, y, z) of every quadtree-major grid position."""
+    out = []
+    for level in range(1, packing.levels + 1):
+        side = packing.leaf_side * 2.0 ** (level - 1)
+        ij = np.asarray(packing.cells[level - 1])
+        cols = packing.grid_shape(level)[1]
+        pos = np.asarray(tables.to_quad[level - 1])[ij[:, 1] * cols + ij[:, 0]]
+        xyz = np.zeros((tables.exists[level - 1].size, 3), np.float32)
+        xyz[pos, 0] = packing.origin + (ij[:, 0] + 0.5) * side
+        xyz[pos, 1] = packing.origin + (ij[:, 1] + 0.5) * side
+        xyz[pos, 2] = vehicle.base_altitude * 2.0 ** (level - 1)
+        out.append(jnp.asarray(xyz))
+    return tuple(out)
+
+
+def seats(grids: list, n: int) -> jax.Array:
+    """One trial: per UAV its seat ``level * 2^24 + grid position`` (-1: in no grid)."""
+    seat = jnp.full(n, -1, jnp.int32)
+    for level, g in enumerate(grids, start=1):
+        ids = g.ravel()
+        at = jnp.arange(ids.shape[0], dtype=jnp.int32) + (level << 24)
+        seat = seat.at[jnp.where(ids >= 0, ids, n)].set(at, mode="drop")
+    return seat
+
+
+def node_positions(geometry: tuple, seat: jax.Array) -> jax.Array:
+    """(n, 3) planned circle centres from the seats (garbage where a UAV has none)."""
+    level, pos = seat >> 24, seat & ((1 << 24) - 1)
+    xyz = jnp.zeros((seat.shape[0], 3), jnp.float32)
+    for lv, table in enumerate(geometry, start=1):
+        xyz = jnp.where((level == lv)[:, None], table[jnp.clip(pos, 0, table.shape[0] - 1)], xyz)
+    return xyz
+
+
+def _links(xyz: jax.Array, range_m) -> jax.Array:
+    d = xyz[:, None, :] - xyz[None, :, :]
+    near = (d * d).sum(axis=-1) <= range_m * range_m
+    return near & ~jnp.eye(xyz.shape[0], dtype=bool)
+
+
+def _hops(link: jax.Array, alive: jax.Array, detector: jax.Array) -> jax.Array:
+    big = jnp.int32(UNREACHED)
+    usable = link & alive[None, :]
+
+    def expand(carry):
+        hops, _, steps = carry
+        near = jnp.where(usable, hops[None, :], big).min(axis=1)
+        new = jnp.where(alive, jnp.minimum(hops, jnp.minimum(near, big - 1) + 1), big)
+        new = jnp.where(new >= big, big, new)
+        return new, (new != hops).any(), steps + 1
+
+    start = jnp.where(detector, 0, big)
+    hops, _, _ = jax.lax.while_loop(lambda c: c[1] & (c[2] < alive.shape[0]), expand,
+                                    (start, jnp.bool_(True), jnp.int32(0)))
+    return hops
+
+
+def _hold_back(old: jax.Array, new: jax.Array, mover: jax.Array, held: jax.Array) -> jax.Array:
+    """Movers that stay put: the unreached ``held``, then every mover sent onto a seat a
+    held one keeps, until none is added."""
+    def grow(carry):
+        held, _ = carry
+        taken = (held[None, :] & (new[:, None] == old[None, :])).any(axis=1)
+        more = held | (mover & taken)
+        return more, (more != held).any()
+
+    held, _ = jax.lax.while_loop(lambda c: c[1], grow, (held, jnp.bool_(True)))
+    return held
+
+
+def _rebuild(tables: Tables, seat: jax.Array) -> list:
+    """The grids of a trial whose UAVs sit on ``seat``."""
+    level, pos = seat >> 24, seat & ((1 << 24) - 1)
+    ids = jnp.arange(seat.shape[0], dtype=tables.leaf_id.dtype)
+    grids = []
+    for lv in range(1, tables.levels + 1):
+        shape = tables.exists[lv - 1].shape
+        flat = jnp.full(int(np.prod(shape)), -1, ids.dtype)
+        flat = flat.at[jnp.where(level == lv, pos, flat.shape[0])].set(ids, mode="drop")
+        grids.append(flat.reshape(shape))
+    return grids
+
+
+class HeardSortie(NamedTuple):
+    """Per trial: :class:`mcres.engine.mission.Sortie`'s fields and the radio's counts."""
+
+    n_failures: jax.Array
+    n_events: jax.Array
+    lost: jax.Array
+    loss_time: jax.Array
+    coverage_s: jax.Array
+    qoc_s: jax.Array
+    coverage_at: jax.Array
+    quality_at: jax.Array
+    moves: jax.Array
+    n_undetected: jax.Array  # int32 failures nobody was linked to at their detection time
+    n_movers: jax.Array  # int32 movers the rules sent, over the sortie
+    n_unreached: jax.Array  # int32 of them the news never reached
+
+
+class _Carry(NamedTuple):
+    """One batch of sorties between time points (a leading trial axis on every field)."""
+
+    grids: list
+    happened: jax.Array  # (n,) failed in truth by now
+    seen: jax.Array  # (n,) failures whose detection time has come (detected or not)
+    known: jax.Array  # (n,) failures detected so far: what the rules know
+    t: jax.Array
+    cov: jax.Array  # covered and quality weight in truth since the last point
+    qual: jax.Array
+    cov_s: jax.Array
+    qual_s: jax.Array
+    lost: jax.Array
+    loss_time: jax.Array
+    cov_at: jax.Array
+    qual_at: jax.Array
+    steps: jax.Array
+    events: jax.Array
+    moves: jax.Array
+    undetected: jax.Array
+    movers: jax.Array
+    unreached: jax.Array
+
+
+def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Array,
+                  duration, grid: jax.Array) -> HeardSortie:
+    """A batch of sorties whose UAVs fail at ``times`` (B, n) (+inf: never), their failures
+    learnt over radio links of ``range_m`` after ``delay`` seconds (module docstring)."""
+    n, total = tables.n, tables.total_weight
+    top = total * 2 ** (tables.levels - 1)
+    f32, i32 = jnp.float32, jnp.int32
+    size = times.shape[0]
+    inf = jnp.float32(jnp.inf)
+    times = jnp.where(times <= duration, times, inf)
+    det = jnp.where(times + delay <= duration, times + delay, inf)
+
+    def pending(c: _Carry) -> jax.Array:
+        return (jnp.where(c.happened, inf, times) < inf).any(axis=1) | \
+            (jnp.where(c.seen, inf, det) < inf).any(axis=1)
+
+    def detect(grids, alive, now_detected):
+        seat = seats(grids, n)
+        link = _links(node_positions(geometry, seat), range_m)
+        detected = now_detected & (link & alive[None, :]).any(axis=1)
+        detector = alive & (link & detected[None, :]).any(axis=1)
+        return seat, detected, _hops(link, alive, detector)
+
+    def settle(old, grids, new_grids, known, hops, ran):
+        new = seats(new_grids, n)
+        mover = ran & ~known & (new != old)
+        unreached = mover & (hops >= UNREACHED)
+        final = jnp.where(_hold_back(old, new, mover, unreached), old, new)
+        kept = [jnp.where(ran, g, h) for g, h in zip(_rebuild(tables, final), grids)]
+        return kept, mover.sum(dtype=i32), unreached.sum(dtype=i32)
+
+    def judge(grids, gone):
+        return _finish(tables, gone, remove_failed(tables, grids, gone), jnp.zeros(3, i32))
+
+    def step(c: _Carry) -> _Carry:
+        go = pending(c)
+        now = jnp.minimum(jnp.where(c.happened, inf, times).min(axis=1),
+                          jnp.where(c.seen, inf, det).min(axis=1))
+        happened = c.happened | (times <= now[:, None])
+        now_detected = ~c.seen & (det == now[:, None]) & go[:, None]
+        seen = c.seen | now_detected
+        seat, detected, hops = jax.vmap(detect)(c.grids, ~happened, now_detected)
+        known = c.known | detected
+        ran = detected.any(axis=1)
+        new_grids, out = advance_batch(tables, c.grids, known)
+        grids, movers, unreached = jax.vmap(settle)(seat, c.grids, new_grids, known, hops, ran)
+        truth = jax.vmap(judge)(grids, happened)
+        settled = jax.vmap(judge)(grids, seen)
+        event = now_detected.any(axis=1)
+        lost_now = event & ~settled.success
+        span = (now - c.t).astype(f32)
+        later = grid[None, :] >= now[:, None]
+        new = _Carry(
+            grids=grids, happened=happened, seen=seen, known=known, t=now,
+            cov=truth.covered_weight, qual=truth.quality_weight,
+            cov_s=c.cov_s + (total - c.cov).astype(f32) * span,
+            qual_s=c.qual_s + (top - c.qual).astype(f32) * span,
+            lost=c.lost | lost_now, loss_time=jnp.where(lost_now & ~c.lost, now, c.loss_time),
+            cov_at=jnp.where(later, truth.covered_weight[:, None], c.cov_at),
+            qual_at=jnp.where(later, truth.quality_weight[:, None], c.qual_at),
+            steps=c.steps + 1, events=c.events + event,
+            moves=c.moves + jnp.where(ran[:, None], out.moves, 0),
+            undetected=c.undetected + (now_detected & ~detected).sum(axis=1, dtype=i32),
+            movers=c.movers + movers, unreached=c.unreached + unreached)
+        pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        return jax.tree.map(pick, new, c)
+
+    zeros = jnp.zeros((size, n), bool)
+    fresh = jax.vmap(lambda _: _start(tables, jnp.zeros(n, bool)))(jnp.arange(size))
+    start = _Carry(
+        grids=fresh, happened=zeros, seen=zeros, known=zeros, t=jnp.zeros(size, f32),
+        cov=jnp.full(size, total, i32), qual=jnp.full(size, top, i32),
+        cov_s=jnp.zeros(size, f32), qual_s=jnp.zeros(size, f32), lost=jnp.zeros(size, bool),
+        loss_time=jnp.full(size, duration, f32),
+        cov_at=jnp.full((size,) + grid.shape, total, i32),
+        qual_at=jnp.full((size,) + grid.shape, top, i32), steps=jnp.zeros(size, i32),
+        events=jnp.zeros(size, i32), moves=jnp.zeros((size, 3), i32),
+        undetected=jnp.zeros(size, i32), movers=jnp.zeros(size, i32),
+        unreached=jnp.zeros(size, i32))
+    # At most two time points per UAV (its failure, its detection): the loop's fixed bound.
+    end = jax.lax.while_loop(lambda c: pending(c).any() & (c.steps.max() < 2 * n), step, start)
+    tail = (duration - end.t).astype(f32)
+    return HeardSortie(
+        n_failures=(times <= duration).sum(axis=1, dtype=i32), n_events=end.events,
+        lost=end.lost, loss_time=end.loss_time,
+        coverage_s=(end.cov_s + (total - end.cov).astype(f32) * tail) / total,
+        qoc_s=(end.qual_s + (top - end.qual).astype(f32) * tail) / top,
+        coverage_at=end.cov_at, quality_at=end.qual_at, moves=end.moves,
+        n_undetected=end.undetected, n_movers=end.movers, n_unreached=end.unreached)
+
+
+@partial(jax.jit, static_argnames=("fail", "batch"))
+def run_heard_sorties(tables: Tables, geometry: tuple, range_m, delay, ftables, params: dict,
+                      key: jax.Array, index: jax.Array, duration, mtbf, grid: jax.Array, *,
+                      fail, batch: int = 256) -> HeardSortie:
+    """:func:`mcres.engine.mission.run_sorties` over radio links: the same trials (the same
+    lifetimes and ``t = 0`` batch), in batches of ``batch`` trials."""
+    from .mission import failure_times
+
+    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
+    first = jax.vmap(lambda k: fail(k, ftables, params))(keys)
+    times = jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
+    size = index.shape[0]
+    step = min(batch, size)
+    while size % step:
+        step //= 2
+    out = jax.lax.map(lambda t: heard_sorties(tables, geometry, range_m, delay, t, duration, grid),
+                      times.reshape((size // step, step) + times.shape[1:]))
+    return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)

@@ -1,0 +1,55 @@
+"""Sorties over radio links (SPEC 8 + 9): the engine held to the reference, sortie by sortie,
+and `mission:` beside `comms:` end to end."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mcres.config import Comms
+from mcres.engine.comms_sorties import heard_sorties, node_geometry
+from mcres.reference.comms import heard_sortie
+
+
+@pytest.mark.parametrize("range_m", [100.0, 1e5])  # edge neighbours only; everyone linked
+def test_engine_radio_sorties_match_the_reference(uh_model, range_m):
+    packing, tables, vehicle = uh_model.packing, uh_model.tables, uh_model.config.vehicle
+    n, duration = packing.n_leaves, 3600.0
+    grid = np.linspace(0.0, duration, 13, dtype=np.float32)
+    rng = np.random.default_rng(16)
+    # Whole seconds (exact in float32), some equal; two sorties lose a block of 25 UAVs
+    # within 10 s, so detections find failed neighbours and the news needs relays.
+    life = rng.integers(1, int(duration * 6), size=(8, n)).astype(np.float32)
+    life[:, :5] = rng.integers(1, 60, size=(8, 5))
+    life[:2, 60:85] = rng.integers(100, 110, size=(2, 25))
+    times = np.where(life <= duration, life, np.inf).astype(np.float32)
+    comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
+    got = jax.device_get(jax.jit(heard_sorties)(
+        tables, node_geometry(packing, vehicle, tables), jnp.float32(range_m), jnp.float32(3.0),
+        jnp.asarray(times), jnp.float32(duration), jnp.asarray(grid)))
+    total, top = tables.total_weight, tables.total_weight * 2 ** (packing.levels - 1)
+    seen = {"undetected": 0, "unreached": 0, "lost": 0}
+    for t in range(len(life)):
+        want = heard_sortie(packing, vehicle, comms, life[t].tolist(), duration)
+        assert int(got.n_failures[t]) == want.n_failures
+        assert int(got.n_events[t]) == want.events
+        assert bool(got.lost[t]) == want.lost and float(got.loss_time[t]) == want.loss_time
+        assert int(got.n_undetected[t]) == want.undetected
+        assert int(got.n_movers[t]) == want.movers and int(got.n_unreached[t]) == want.unreached
+        kinds = [m.kind for m in want.moves]
+        assert list(got.moves[t]) == [kinds.count(k) for k in ("promote", "lend", "lender-promote")]
+        assert 1 - float(got.coverage_s[t]) / duration == pytest.approx(want.coverage_mean, abs=1e-5)
+        assert 1 - float(got.qoc_s[t]) / duration == pytest.approx(want.qoc_mean, abs=1e-5)
+        for g, at in enumerate(grid):
+            before = [p for p in want.points if p[0] <= at]
+            cov, qoc = (before[-1][1], before[-1][2]) if before else (1.0, 1.0)
+            assert got.coverage_at[t, g] / total == pytest.approx(cov, abs=1e-4)
+            assert got.quality_at[t, g] / top == pytest.approx(qoc, abs=1e-4)
+        seen["undetected"] += want.undetected
+        seen["unreached"] += want.unreached
+        seen["lost"] += want.lost
+    assert seen["unreached"] > 0 and seen["lost"] > 0
+    if range_m == 100.0:
+        assert seen["undetected"] > 0
