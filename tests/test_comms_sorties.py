@@ -53,3 +53,32 @@ def test_engine_radio_sorties_match_the_reference(uh_model, range_m):
     assert seen["unreached"] > 0 and seen["lost"] > 0
     if range_m == 100.0:
         assert seen["undetected"] > 0
+
+
+def test_mission_runs_over_radio_links(uh_config):
+    """`mission:` beside `comms:` (the refusal lifted): with everyone linked and a 1 ms
+    detection delay the sorties are the plain ones (same trials; no two lifetimes within
+    1 ms), each loss 1 ms later; the summary's `mission.comms` block counts what the radio
+    missed, and at 100 m it misses failures of UAVs left without neighbours."""
+    from mcres.config.schema import Mission
+    from mcres.sim.mission import mission_summary, run_mission
+    from mcres.sim.model import Model
+
+    base = uh_config.model_copy(update={"mission": Mission(duration_s=3600, mtbf_s=20000),
+                                        "sweep": None, "expect": []})
+    plain = run_mission(Model(base), 32, seed=1)
+    near = run_mission(Model(base.model_copy(update={"comms": Comms(
+        range_m=1e5, heartbeat_s=1e-3, timeout_beats=1)})), 32, seed=1)
+    assert near.failures == plain.failures and near.events == plain.events
+    assert near.lost == plain.lost and near.moves.tolist() == plain.moves.tolist()
+    assert near.loss_s == pytest.approx(plain.loss_s + 1e-3 * plain.lost, abs=1e-2)
+    assert near.coverage_s == pytest.approx(plain.coverage_s, abs=1e-4)
+    assert near.radio["undetected"] == 0 and near.radio["unreached"] == 0
+    model = Model(base.model_copy(update={"comms": Comms(range_m=100, heartbeat_s=1,
+                                                         timeout_beats=3)}))
+    far = run_mission(model, 32, seed=1)
+    total = model.tables.total_weight
+    block = mission_summary(model.config, far, total, total * 2 ** 3)["comms"]
+    assert far.failures == plain.failures and block["movers"] > 0
+    assert far.coverage_s <= plain.coverage_s
+    assert 0 <= block["undetected_share"] <= 1 and 0 <= block["unreached_share"] <= 1

@@ -329,15 +329,6 @@ class Config(_Model):
         return self
 
     @model_validator(mode="after")
-    def _comms_single_batch(self) -> "Config":
-        # SPEC 9 over sorties (detection at every event of a mission) is not built yet: say so
-        # rather than run sorties whose failures are silently known at once.
-        if self.comms is not None and self.mission is not None:
-            raise ValueError("comms: is not supported together with mission: yet (failures "
-                             "over radio links are simulated for a batch at t = 0)")
-        return self
-
-    @model_validator(mode="after")
     def _expectations_fit(self) -> "Config":
         if not self.expect:
             return self

@@ -21,6 +21,7 @@ from ..engine.failures import build_failure_tables, sampler
 from ..engine.mission import run_sorties
 from ..engine.tables import Tables
 from .model import Model
+from .radio_mc import fold_sortie_radio, sortie_program, sortie_radio_summary
 from .stats import mean_bounds, wilson_interval
 
 #: Sample times over a sortie (both ends included) for the survival and coverage curves.
@@ -61,6 +62,7 @@ class MissionTotals:
     surviving_at: np.ndarray = None  # (len(at),)
     wall_s: float = 0.0
     timings: dict = field(default_factory=dict)
+    radio: dict | None = None  # with comms: (SPEC 9), the radio's sums (sim/radio_mc.py)
 
     def __post_init__(self):
         G = GRID_POINTS
@@ -132,6 +134,8 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     args = [jax.device_put((tables, ftables, params[0], jax.random.key(seed),
                             jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
                             jnp.asarray(totals.grid)), d) for d in devices[:parts]]
+    # With comms: the sorties' failures are learnt over radio links (SPEC 9).
+    program = run_sorties if config.comms is None else sortie_program(model)
     t0 = time.perf_counter()
     for start in range(0, trials, size):
         outs = []
@@ -139,13 +143,15 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
             first = start + k * size // parts
             index = jax.device_put(np.arange(first, first + size // parts, dtype=np.int32),
                                    devices[k])
-            outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fail=fail))
+            outs.append(program(tab, ft, par, key, index, duration, mtbf, grid, fail=fail))
         rows = {name: np.concatenate([np.asarray(part) for part in parts_])
                 for name, parts_ in zip(outs[0]._fields, zip(*jax.device_get(outs)))}
         if "compile" not in totals.timings:
             totals.timings["compile"] = round(time.perf_counter() - t0, 3)
         valid = min(size, trials - start)
         totals.add({k: v[:valid] for k, v in rows.items()}, tables.total_weight, top)
+        if config.comms is not None:
+            fold_sortie_radio(totals, {k: v[:valid] for k, v in rows.items()})
         if progress is not None:
             progress(valid)
     totals.wall_s = time.perf_counter() - t0
@@ -205,4 +211,5 @@ def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict
         "qoc_over_time": curve(totals.quality_at, totals.qoc_hist, top),
         "recovery_time": None,  # transits are instantaneous in sorties (not timed yet)
         "trials_per_s": round(t / totals.wall_s, 1) if totals.wall_s > 0 else None,
+        **({} if totals.radio is None else {"comms": sortie_radio_summary(totals.radio, t)}),
     }

@@ -32,6 +32,7 @@ from ..engine.comms import (
     neighbour_table,
     run_heard,
 )
+from ..engine.comms_sorties import node_geometry, run_heard_sorties
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.rules import recover_batch
 from ..transits.classes import ClassTables, build_mover_tables
@@ -247,3 +248,41 @@ def _point(p: dict, bound: float, total_weight: int) -> dict:
                for q in (0.05, 0.5, 0.95)}}
         out["distance_mean"] = p["distance_dm"] / t / 10
     return out
+
+
+def sortie_program(model: Model):
+    """:func:`mcres.engine.mission.run_sorties`'s call, over radio links (SPEC 8 + 9): the
+    same trials through :func:`mcres.engine.comms_sorties.run_heard_sorties`."""
+    comms = model.config.comms
+    geometry = node_geometry(model.packing, model.config.vehicle, model.tables)
+    range_m, delay = jnp.float32(comms.range_m), jnp.float32(comms.detection_delay)
+
+    def program(tables, ftables, params, key, index, duration, mtbf, grid, *, fail):
+        return run_heard_sorties(tables, geometry, range_m, delay, ftables, params, key, index,
+                                 duration, mtbf, grid, fail=fail)
+    return program
+
+
+def fold_sortie_radio(totals, rows: dict) -> None:
+    """Add one chunk's radio counts of sorties to ``totals.radio``."""
+    sums = totals.radio or {"failures": 0, "undetected": 0, "movers": 0, "unreached": 0,
+                            "trials_undetected": 0, "trials_unreached": 0}
+    for name in ("undetected", "movers", "unreached"):
+        sums[name] += int(np.asarray(rows[f"n_{name}"]).astype(np.int64).sum())
+    sums["failures"] += int(np.asarray(rows["n_failures"]).astype(np.int64).sum())
+    sums["trials_undetected"] += int((np.asarray(rows["n_undetected"]) > 0).sum())
+    sums["trials_unreached"] += int((np.asarray(rows["n_unreached"]) > 0).sum())
+    totals.radio = sums
+
+
+def sortie_radio_summary(sums: dict, trials: int) -> dict:
+    """The ``mission.comms`` block: what the radio missed over the sorties."""
+    return {
+        "undetected": sums["undetected"], "unreached": sums["unreached"],
+        "movers": sums["movers"],
+        "undetected_share": sums["undetected"] / max(sums["failures"], 1),
+        "unreached_share": sums["unreached"] / max(sums["movers"], 1),
+        "trials_with_undetected": sums["trials_undetected"] / trials,
+        "trials_with_unreached": sums["trials_unreached"] / trials,
+        "transits": "instantaneous (hop latency does not enter coverage)",
+    }
