@@ -166,6 +166,24 @@ class _Carry(NamedTuple):
     unreached: jax.Array
 
 
+def _fresh(tables: Tables, size: int, grid: jax.Array, duration) -> _Carry:
+    """A batch of sorties at ``t = 0``: the fresh fleet, nothing failed."""
+    n, total = tables.n, tables.total_weight
+    top = total * 2 ** (tables.levels - 1)
+    f32, i32 = jnp.float32, jnp.int32
+    zeros = jnp.zeros((size, n), bool)
+    count = jnp.zeros(size, i32)
+    return _Carry(
+        grids=jax.vmap(lambda _: _start(tables, jnp.zeros(n, bool)))(jnp.arange(size)),
+        happened=zeros, seen=zeros, known=zeros, t=jnp.zeros(size, f32),
+        cov=jnp.full(size, total, i32), qual=jnp.full(size, top, i32),
+        cov_s=jnp.zeros(size, f32), qual_s=jnp.zeros(size, f32), lost=jnp.zeros(size, bool),
+        loss_time=jnp.full(size, duration, f32),
+        cov_at=jnp.full((size,) + grid.shape, total, i32),
+        qual_at=jnp.full((size,) + grid.shape, top, i32), steps=count, events=count,
+        moves=jnp.zeros((size, 3), i32), undetected=count, movers=count, unreached=count)
+
+
 def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Array,
                   duration, grid: jax.Array) -> HeardSortie:
     """A batch of sorties whose UAVs fail at ``times`` (B, n) (+inf: never), their failures
@@ -233,18 +251,7 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         return jax.tree.map(pick, new, c)
 
-    zeros = jnp.zeros((size, n), bool)
-    fresh = jax.vmap(lambda _: _start(tables, jnp.zeros(n, bool)))(jnp.arange(size))
-    start = _Carry(
-        grids=fresh, happened=zeros, seen=zeros, known=zeros, t=jnp.zeros(size, f32),
-        cov=jnp.full(size, total, i32), qual=jnp.full(size, top, i32),
-        cov_s=jnp.zeros(size, f32), qual_s=jnp.zeros(size, f32), lost=jnp.zeros(size, bool),
-        loss_time=jnp.full(size, duration, f32),
-        cov_at=jnp.full((size,) + grid.shape, total, i32),
-        qual_at=jnp.full((size,) + grid.shape, top, i32), steps=jnp.zeros(size, i32),
-        events=jnp.zeros(size, i32), moves=jnp.zeros((size, 3), i32),
-        undetected=jnp.zeros(size, i32), movers=jnp.zeros(size, i32),
-        unreached=jnp.zeros(size, i32))
+    start = _fresh(tables, size, grid, duration)
     # At most two time points per UAV (its failure, its detection): the loop's fixed bound.
     end = jax.lax.while_loop(lambda c: pending(c).any() & (c.steps.max() < 2 * n), step, start)
     tail = (duration - end.t).astype(f32)
