@@ -34,8 +34,9 @@ def comms_range(comms: dict, fig: FigureBase | None = None) -> FigureBase:
     if comms.get("timed"):  # recovery time from the failure: detection, relay and flight
         for q, style, label in (("mean", "s--", "recovery time, mean (s)"),
                                 ("p95", "^:", "recovery time, p95 (s)")):
-            twin.plot(r, [p["recovery_time"][q] for p in points], style, color=TIME_COLOUR,
-                      lw=1.0, ms=3, label=label)
+            # Where nobody flies (no mover: nothing is recovered) there is no time to draw.
+            twin.plot(r, [p["recovery_time"][q] if p["movers"] else np.nan for p in points],
+                      style, color=TIME_COLOUR, lw=1.0, ms=3, label=label)
         twin.set_ylabel("recovery time from the failure (s)")
     else:
         latency = [np.nan if p["news_latency_mean_s"] is None else p["news_latency_mean_s"]
@@ -47,5 +48,6 @@ def comms_range(comms: dict, fig: FigureBase | None = None) -> FigureBase:
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="center right", frameon=False,
               fontsize=8)
-    ax.set_title(f"Success against radio range ({comms['trials']:,} trials per range)")
+    what = "Success and recovery time" if comms.get("timed") else "Success"
+    ax.set_title(f"{what} against radio range ({comms['trials']:,} trials per range)")
     return fig
