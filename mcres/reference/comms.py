@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from .rules import Cell, Fleet, Outcome, outcome, recover
+from .rules import Cell, Fleet, Outcome, centre, outcome, recover
 
 
 @dataclass
@@ -111,3 +111,136 @@ def recover_heard(packing, vehicle, comms, failed) -> tuple[Outcome, Heard]:
     result = outcome(fleet)
     result.moves = list(planned.moves)
     return result, heard
+
+
+def heard_transits(packing, motion, outcome: Outcome, heard: Heard, row0: int) -> dict:
+    """Transit times of a batch at ``t = 0`` over the radio, mover by mover (SPEC 6 and 9).
+
+    ``outcome``: the rules' plan (:func:`recover_heard`'s result: failed UAVs off, unreached
+    movers back on their leaves); ``heard``: its radio; ``row0``: level 1's phase at the
+    failures, as an index on the phase grid. A reached mover breaks off at its
+    ``heard.break_off`` time ``b``, at level 1's phase then, and its destination level's
+    reference ``psi`` (chosen on the grid relative to ``t = 0``) is ``psi + omega_l b`` seen
+    from ``b``. Both phase advances are rounded to the grid, as the engine's tables need.
+    Returns ``{"recovery_time", "distance", "phases"}`` (seconds from the failure, metres,
+    level -> the chosen psi index).
+    """
+    import math
+
+    from ..transits.motion import OVERSAMPLE
+    from .transits import earliest_arrivals
+
+    N, a, v = motion.phase_grid, packing.leaf_side, motion.speed
+
+    def steps(level: int, b: float) -> int:
+        return int(round(v / motion.radius[level - 1] * b * N / (2 * math.pi))) % N
+
+    by_level: dict[int, list[int]] = {}
+    for u, level in enumerate(outcome.level):
+        if level >= 2 and heard.break_off.get(u) is not None:
+            by_level.setdefault(level, []).append(u)
+    r1, h1 = motion.radius[0], motion.altitude[0]
+    latest, distance, phases = 0.0, 0.0, {}
+    for level, uavs in sorted(by_level.items()):
+        options = {}
+        for u in uavs:
+            b = heard.break_off[u]
+            phi = 2 * math.pi * ((row0 + steps(1, b)) % N) / N
+            cx, cy = centre(level, outcome.cell[u])
+            lx, ly = centre(1, tuple(int(x) for x in packing.cells[0][u]))
+            arrivals = earliest_arrivals(
+                (r1 * math.cos(phi), r1 * math.sin(phi), h1, phi + math.pi / 2),
+                ((cx - lx) * a / 2, (cy - ly) * a / 2), motion.radius[level - 1],
+                motion.altitude[level - 1], v, motion.turn_radius, motion.climb, N, OVERSAMPLE)
+            options[u] = (b, steps(level, b), [t for t, _, _ in arrivals])
+        worst = [max(b + T[(p + s) % N] for b, s, T in options.values()) for p in range(N)]
+        best = min(range(N), key=lambda p: (worst[p], p))
+        phases[level] = best
+        latest = max(latest, worst[best])
+        distance += sum(v * T[(best + s) % N] for _, s, T in options.values())
+    return {"recovery_time": latest, "distance": distance, "phases": phases}
+
+
+@dataclass
+class HeardSortie:
+    """A sortie over radio links (SPEC 8 + 9), transits instantaneous."""
+
+    points: list[tuple[float, float, float]]  # (time, coverage, qoc) in truth after each point
+    events: int  # time points with detections
+    coverage_mean: float  # time averages over [0, duration], in truth
+    qoc_mean: float
+    loss_time: float
+    lost: bool
+    n_failures: int
+    undetected: int
+    movers: int
+    unreached: int
+    moves: list  # every event's planned moves (unreached ones included)
+
+
+def _judge(packing, level, cell, gone: set[int]) -> Outcome:
+    fleet = Fleet(packing, sorted(gone))
+    for u in fleet.active():
+        fleet.level[u], fleet.cell[u] = level[u], cell[u]
+    return outcome(fleet)
+
+
+def heard_sortie(packing, vehicle, comms, lifetimes, duration: float) -> HeardSortie:
+    """A sortie whose UAV ``u`` fails at ``lifetimes[u]`` s, its failures learnt over the
+    radio (the module docstring of :mod:`mcres.engine.comms_sorties` has the rules): time
+    points are the failure times and the detection times, in order; an event runs the rules
+    on the detected failures, from the planned state; unreached movers stay where they were,
+    and so does a mover sent onto the seat of one that stays (and so on)."""
+    from .mission import recover_from
+
+    n = len(packing.cells[0])
+    delay = comms.timeout_beats * comms.heartbeat_s
+    life = {u: float(t) for u, t in enumerate(lifetimes) if t <= duration}
+    detect_at = {u: t + delay for u, t in life.items() if t + delay <= duration}
+    level = [1] * n
+    cell = [tuple(int(v) for v in ij) for ij in packing.cells[0]]
+    happened, seen, known = set(), set(), set()
+    points, moves, last = [], [], (0.0, 1.0, 1.0)
+    events = undetected = movers = unreached = 0
+    lost, loss_time = False, float(duration)
+    coverage = qoc = 0.0
+    for now in sorted(set(life.values()) | set(detect_at.values())):
+        happened |= {u for u, t in life.items() if t <= now}
+        now_detected = sorted(u for u, t in detect_at.items() if t == now and u not in seen)
+        seen |= set(now_detected)
+        if now_detected:
+            events += 1
+            alive = set(range(n)) - happened
+            heard = hear(packing, vehicle, comms, level, cell, alive, now_detected, [])
+            undetected += len(heard.undetected)
+            if heard.detectors:
+                known |= set(heard.detectors)
+                plan = recover_from(packing, level, cell, known)
+                moves += plan.moves
+                sent = [u for u in range(n) if u not in known
+                        and (plan.level[u], plan.cell[u]) != (level[u], cell[u])]
+                heard = hear(packing, vehicle, comms, level, cell, alive, now_detected, sent)
+                stay = set(heard.unreached)
+                while True:  # a mover sent onto a seat that stays taken stays put too
+                    taken = {(level[u], cell[u]) for u in stay}
+                    more = {u for u in sent if (plan.level[u], plan.cell[u]) in taken} - stay
+                    if not more:
+                        break
+                    stay |= more
+                movers += len(sent)
+                unreached += len(heard.unreached)
+                for u in sent:
+                    if u not in stay:
+                        level[u], cell[u] = plan.level[u], plan.cell[u]
+            settled = _judge(packing, level, cell, seen)
+            if not settled.success and not lost:
+                lost, loss_time = True, now
+        truth = _judge(packing, level, cell, happened)
+        coverage += last[1] * (now - last[0])
+        qoc += last[2] * (now - last[0])
+        last = (now, truth.coverage, truth.qoc)
+        points.append(last)
+    coverage += last[1] * (duration - last[0])
+    qoc += last[2] * (duration - last[0])
+    return HeardSortie(points, events, coverage / duration, qoc / duration, loss_time, lost,
+                       len(life), undetected, movers, unreached, moves)

@@ -21,6 +21,7 @@ from ..engine.failures import build_failure_tables, sampler
 from ..engine.mission import run_sorties
 from ..engine.tables import Tables
 from .model import Model
+from .radio_mc import fold_sortie_radio, sortie_program, sortie_radio_summary
 from .stats import mean_bounds, wilson_interval
 
 #: Sample times over a sortie (both ends included) for the survival and coverage curves.
@@ -70,6 +71,7 @@ class MissionTotals:
     recovery_max: float = 0.0
     wall_s: float = 0.0
     timings: dict = field(default_factory=dict)
+    radio: dict | None = None  # with comms: (SPEC 9), the radio's sums (sim/radio_mc.py)
 
     def __post_init__(self):
         G = GRID_POINTS
@@ -165,9 +167,11 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     n = model.packing.n_leaves
     fail, params = sampler([config.failures], n)
     ftables = build_failure_tables(model.packing)
-    totals = MissionTotals(mission.duration_s, n, tuple(at), timed=model.timed)
+    # Over radio links (SPEC 9) the sorties' transits are instantaneous (not timed yet).
+    radio = config.comms is not None
+    totals = MissionTotals(mission.duration_s, n, tuple(at), timed=model.timed and not radio)
     t_tables = time.perf_counter()
-    flights, phase = _flights(model, cache)
+    flights, phase = (None, 0) if radio else _flights(model, cache)
     if flights is not None:
         totals.timings["flight_tables"] = round(time.perf_counter() - t_tables, 3)
     random_phase = flights is not None and model.motion.failure_phase is None
@@ -182,6 +186,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
                             jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
                             jnp.asarray(totals.grid), flights, jnp.int32(phase)), d)
             for d in devices[:parts]]
+    heard = sortie_program(model) if radio else None
     t0 = time.perf_counter()
     for start in range(0, trials, size):
         outs = []
@@ -189,16 +194,21 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
             first = start + k * size // parts
             index = jax.device_put(np.arange(first, first + size // parts, dtype=np.int32),
                                    devices[k])
-            outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fly, ph,
-                                    fail=fail, random_phase=random_phase))
+            if radio:
+                outs.append(heard(tab, ft, par, key, index, duration, mtbf, grid, fail=fail))
+            else:
+                outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fly, ph,
+                                        fail=fail, random_phase=random_phase))
         rows = {name: np.concatenate([np.asarray(part) for part in parts_])
                 for name, parts_ in zip(outs[0]._fields, zip(*jax.device_get(outs)))}
         if "compile" not in totals.timings:
             totals.timings["compile"] = round(time.perf_counter() - t0, 3)
         valid = min(size, trials - start)
-        if rows["missing"][:valid].any():  # the classes are enumerated from the packing
+        if "missing" in rows and rows["missing"][:valid].any():  # the classes are enumerated from the packing
             raise RuntimeError("a sortie's mover has no arrival table (a bug in mcres)")
         totals.add({k: v[:valid] for k, v in rows.items()}, tables.total_weight, top)
+        if config.comms is not None:
+            fold_sortie_radio(totals, {k: v[:valid] for k, v in rows.items()})
         if progress is not None:
             progress(valid)
     totals.wall_s = time.perf_counter() - t0
@@ -258,6 +268,7 @@ def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict
         "qoc_over_time": curve(totals.quality_at, totals.qoc_hist, top),
         "recovery_time": _recovery(totals) if totals.timed else None,
         "trials_per_s": round(t / totals.wall_s, 1) if totals.wall_s > 0 else None,
+        **({} if totals.radio is None else {"comms": sortie_radio_summary(totals.radio, t)}),
     }
 
 
