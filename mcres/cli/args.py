@@ -15,18 +15,6 @@ from ..config import ConfigError
 _STARTED = time.perf_counter()
 
 
-def _ids(text: str, field: str) -> list[int]:
-    ids = []
-    for token in (t.strip() for t in text.split(",")):
-        if not token:
-            continue
-        try:
-            ids.append(int(token))
-        except ValueError:
-            raise ConfigError(field, f"{token!r} is not a UAV id (a whole number)") from None
-    return ids
-
-
 def _whole(low: int, high: int | None = None):
     """An argparse type: a whole number in ``low..high``."""
 

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from ..config import ConfigError, load_config
+from ..config.errors import parse_ids
 from .args import (
     _cache_flag,
-    _ids,
     _phase,
     _prepare_jax,
 )
@@ -16,7 +16,7 @@ def cmd_export(args) -> int:
     from ..config.geography import require_frame
 
     require_frame(config.area)  # an area with no place on the map: exit 2 before JAX
-    failed = _ids(args.fail, "--fail") if args.fail is not None else None
+    failed = parse_ids(args.fail, "--fail") if args.fail is not None else None
     if args.phase is not None and failed is None:
         raise ConfigError("--phase", "is the phase at the failures: it needs --fail")
     _prepare_jax(args)

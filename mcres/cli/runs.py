@@ -9,12 +9,12 @@ from pathlib import Path
 
 from ..bench import print_result
 from ..config import ConfigError, load_config
+from ..config.errors import parse_ids
 from .args import (
     _STARTED,
     _cache_flag,
     _devices,
     _enumeration_flag,
-    _ids,
     _phase,
     _positive,
     _prepare_jax,
@@ -134,9 +134,10 @@ def cmd_scenario(args) -> int:
             lines = path.read_text().splitlines()
         except (OSError, UnicodeDecodeError) as err:
             raise ConfigError("--fail-file", f"cannot read {path}: {err}") from None
-        sets = [_ids(line, f"--fail-file line {k}") for k, line in enumerate(lines, 1) if line.strip()]
+        sets = [parse_ids(line, f"--fail-file line {k}")
+                for k, line in enumerate(lines, 1) if line.strip()]
     else:
-        sets = [_ids(args.fail or "", "--fail")]
+        sets = [parse_ids(args.fail or "", "--fail")]
     docs = [scenario_document(model, result)
             for result in scenarios(model, sets, args.phase, flights=True)]
     if args.json:
@@ -156,7 +157,7 @@ def _scenario_then(args, model) -> int:
 
     if args.fail_file:
         raise ConfigError("--then", "takes one scenario: use --fail, not --fail-file")
-    first = _ids(args.fail or "", "--fail")
+    first = parse_ids(args.fail or "", "--fail")
     model.failed_mask(first)  # the first batch's ids: in range, each once
     batches = then_batches(first, args.then, model.packing.n_leaves)
     doc = events_document(model, batches, run_events(model, batches, args.phase, flights=True))
@@ -206,7 +207,7 @@ def cmd_check(args) -> int:
 
 def cmd_bench(args) -> int:
     config = load_config(args.config)
-    scaling = tuple(_ids(args.scaling, "--scaling")) if args.scaling else ()
+    scaling = tuple(parse_ids(args.scaling, "--scaling")) if args.scaling else ()
     if any(t < 1 for t in scaling):
         raise ConfigError("--scaling", "trial counts must be at least 1")
     _use_every_core()

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..config import ConfigError
+from ..config.errors import parse_ids
 from ..engine.state import recover_state, state_grids
 from ..transits.sortie import event_flights, phase_index
 from .model import Model
@@ -102,10 +103,7 @@ def then_batches(first: list[int], then: list[str], n: int) -> list[tuple[float,
         if time <= last:
             raise ConfigError("--then", f"{text!r}: times must increase (after {last:g} s)")
         batch = []
-        for token in (t.strip() for t in ids.split(",") if t.strip()):
-            if not token.lstrip("-").isdigit():
-                raise ConfigError("--then", f"{token!r} in {text!r} is not a UAV id")
-            u = int(token)
+        for u in parse_ids(ids, "--then"):
             if not 0 <= u < n:
                 raise ConfigError("--then", f"UAV id {u} in {text!r} is out of range 0..{n - 1}")
             if u in seen:
