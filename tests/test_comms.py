@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 import subprocess
 import sys
@@ -124,10 +125,14 @@ def test_recovery_is_delay_plus_advanced_phase(uh_config):
     advanced by that delay (the fleet flew on for the delay before breaking off)."""
     from mcres.sim.radio import any_scenarios as scenarios
 
-    radio = _model(uh_config, range_m=1e5, heartbeat_s=1.5, timeout_beats=3, hop_latency_s=0)
-    plain = _model(uh_config)
-    delay, phi0 = 4.5, 0.3
+    # Phases on the phase grid, where flights from a break-off time take them (SPEC 8's
+    # quantisation): level 1's phase at t = 0 and its advance over the delay, 64 grid steps.
+    step = 2 * math.pi / uh_config.transitions.phase_grid
     omega = uh_config.vehicle.speed / uh_config.vehicle.min_loiter_radius
+    delay, phi0 = 64 * step / omega, 17 * step
+    radio = _model(uh_config, range_m=1e5, heartbeat_s=delay / 3, timeout_beats=3,
+                   hop_latency_s=0)
+    plain = _model(uh_config)
     fail = [3, 17, 42, 60, 61, 62, 63, 100]
     (heard,) = scenarios(radio, [fail], phi0, flights=True)
     (base,) = scenarios(plain, [fail], phi0 + omega * delay, flights=True)

@@ -60,12 +60,14 @@ def test_mission_runs_over_radio_links(uh_config):
     detection delay the sorties are the plain ones (same trials; no two lifetimes within
     1 ms), each loss 1 ms later; the summary's `mission.comms` block counts what the radio
     missed, and at 100 m it misses failures of UAVs left without neighbours."""
-    from mcres.config.schema import Mission
+    from mcres.config.schema import Mission, Transitions
     from mcres.sim.mission import mission_summary, run_mission
     from mcres.sim.model import Model
 
+    # Transits instantaneous in both: sorties over radio links do not time flights yet.
     base = uh_config.model_copy(update={"mission": Mission(duration_s=3600, mtbf_s=20000),
-                                        "sweep": None, "expect": []})
+                                        "sweep": None, "expect": [],
+                                        "transitions": Transitions(enabled=False)})
     plain = run_mission(Model(base), 32, seed=1)
     near = run_mission(Model(base.model_copy(update={"comms": Comms(
         range_m=1e5, heartbeat_s=1e-3, timeout_beats=1)})), 32, seed=1)

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..engine.comms import UNREACHED, comms_tables, heard_outcome, relay
 from ..geometry.levels import quality_unit
-from ..transits.sortie import event_flights
+from ..transits.sortie import event_flights, phase_index
 from .model import Model
 from .scenario import Scenario, _describe, scenarios
 
@@ -109,14 +109,11 @@ def _in_truth(model: Model, plan: Scenario, mask, truth, hops, neighbours):
 
 
 def _fly(model: Model, scenario: Scenario, radio: dict, phase: float):
-    """The reached movers' flights, each from its break-off time; arrivals from ``t = 0``."""
-    packing = model.packing
-
-    def centre(level, cell):
-        return packing.origin + (np.asarray(cell, dtype=np.float64) + 0.5) * packing.side(level)
-
-    leaves = packing.cells[0]
-    legs = [(m["uav"], 1, centre(1, leaves[m["uav"]]), scenario.level[m["uav"]],
-             centre(scenario.level[m["uav"]], scenario.cell[m["uav"]]), m["break_off"])
+    """The reached movers' flights, each from its break-off time; arrivals from ``t = 0``.
+    Level 1's phase is taken on the phase grid, as for the events of a sortie."""
+    leaves = model.packing.cells[0]
+    legs = [(m["uav"], 1, tuple(leaves[m["uav"]]), scenario.level[m["uav"]],
+             tuple(scenario.cell[m["uav"]]), np.float32(m["break_off"]))
             for m in radio["movers"] if m["hops"] is not None and scenario.level[m["uav"]] >= 2]
-    return event_flights(model.motion, legs, {1: float(phase)}, 0.0)
+    refs = {1: phase_index(model.motion, float(phase))}
+    return event_flights(model.motion, model.packing.origin, legs, refs, 0.0, {})

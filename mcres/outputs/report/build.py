@@ -80,13 +80,10 @@ def _template() -> jinja2.Template:
     return env.from_string(text)
 
 
-def write_report(run_dir: Path) -> list[Path]:
-    """Write ``report.html`` and ``report.pdf`` into ``run_dir`` from its saved files; returns
-    their paths. Same files in, same bytes out."""
-    run_dir = Path(run_dir)
-    full = run = load_saved_run(run_dir)
-    if run.config.design:
-        run = run.headline_only()  # the design points get their own table (issue 18)
+def _contents(full) -> tuple:
+    """The report's parts, in order: the run it describes (the headline of a design sweep),
+    the summary sentence, the tables before and after the headline table, the figures."""
+    run = full.headline_only() if full.config.design else full  # design points: own table
     example = example_scenario(run.model)
     transit = transits(run, example)
     front = [parameter_table(run), level_table(run), packing_table(run)]
@@ -113,6 +110,14 @@ def write_report(run_dir: Path) -> list[Path]:
         lead = [spec for spec in specs if spec.id in ("fig-survival", "fig-coverage-time")]
         specs = lead + [spec for spec in specs if spec not in lead]
         summary = mission_verdict(mission) + " " + secondary(summary)
+    return run, summary, front, headline, back, specs
+
+
+def write_report(run_dir: Path) -> list[Path]:
+    """Write ``report.html`` and ``report.pdf`` into ``run_dir`` from its saved files; returns
+    their paths. Same files in, same bytes out."""
+    run_dir = Path(run_dir)
+    run, summary, front, headline, back, specs = _contents(load_saved_run(run_dir))
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
 
