@@ -270,15 +270,11 @@ def run_heard_sorties(tables: Tables, geometry: tuple, range_m, delay, ftables, 
                       fail, batch: int = 256) -> HeardSortie:
     """:func:`mcres.engine.mission.run_sorties` over radio links: the same trials (the same
     lifetimes and ``t = 0`` batch), in batches of ``batch`` trials."""
-    from .mission import failure_times
+    from .mission import batch_step, trial_times
 
-    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
-    first = jax.vmap(lambda k: fail(k, ftables, params))(keys)
-    times = jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
+    _, times = trial_times(key, index, ftables, params, fail, duration, mtbf)
     size = index.shape[0]
-    step = min(batch, size)
-    while size % step:
-        step //= 2
+    step = batch_step(size, batch)
     out = jax.lax.map(lambda t: heard_sorties(tables, geometry, range_m, delay, t, duration, grid),
                       times.reshape((size // step, step) + times.shape[1:]))
     return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)

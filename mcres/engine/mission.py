@@ -156,6 +156,22 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
         recovery=jnp.zeros((size, 0), f32), missing=jnp.zeros(size, bool))
 
 
+def trial_times(key, index, ftables, params, fail, duration, mtbf):
+    """Trials ``index``'s keys and their UAVs' failure times: the ``failures:`` batch at
+    ``t = 0`` and the lifetimes (:func:`failure_times`), as every sortie program draws them."""
+    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
+    first = jax.vmap(lambda k: fail(k, ftables, params))(keys)
+    return keys, jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
+
+
+def batch_step(size: int, batch: int) -> int:
+    """The largest trial batch of at most ``batch`` (halving) that divides a chunk of ``size``."""
+    step = min(batch, size)
+    while size % step:
+        step //= 2
+    return step
+
+
 @partial(jax.jit, static_argnames=("fail", "batch", "random_phase"))
 def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
                 index: jax.Array, duration: jax.Array, mtbf: jax.Array, grid: jax.Array,
@@ -165,13 +181,9 @@ def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.A
     event loop runs only as long as its own busiest sortie. With ``flights``, level 1's
     phase at ``t = 0`` is drawn per trial as in a plain run (``random_phase``) or is the
     grid index ``phase``."""
-    keys = jax.vmap(partial(jax.random.fold_in, key))(index)
-    first = jax.vmap(lambda k: fail(k, ftables, params))(keys)
-    times = jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
+    keys, times = trial_times(key, index, ftables, params, fail, duration, mtbf)
     size = index.shape[0]
-    step = min(batch, size)
-    while size % step:
-        step //= 2
+    step = batch_step(size, batch)
     if flights is None:
         phases = jnp.zeros(size, jnp.int32)
     elif random_phase:
