@@ -41,9 +41,7 @@ class CommsTables:
 def neighbour_table(packing, vehicle, range_m: float, width: int | None = None) -> np.ndarray:
     """Host: ``(n, K)`` ids of the UAVs linked to each one on the fresh fleet's circles,
     ascending, padded with -1 to ``width`` columns (default: a power of two that fits)."""
-    side, origin = packing.leaf_side, packing.origin
-    ij = np.asarray(packing.cells[0], dtype=np.float64)
-    x, y = origin + (ij[:, 0] + 0.5) * side, origin + (ij[:, 1] + 0.5) * side
+    x, y = packing.centers(1).T
     z = np.full_like(x, vehicle.base_altitude)
     # The reference's operations, elementwise: squares compared in float64.
     dx, dy, dz = x[:, None] - x[None, :], y[:, None] - y[None, :], z[:, None] - z[None, :]

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..geometry.levels import altitude
 from .comms import UNREACHED
 from .rules import _finish, _start
 from .state import advance_batch, remove_failed
@@ -45,14 +46,12 @@ def node_geometry(packing, vehicle, tables: Tables) -> tuple:
     """Host: per level, the circle centre (x, y, z) of every quadtree-major grid position."""
     out = []
     for level in range(1, packing.levels + 1):
-        side = packing.leaf_side * 2.0 ** (level - 1)
         ij = np.asarray(packing.cells[level - 1])
         cols = packing.grid_shape(level)[1]
         pos = np.asarray(tables.to_quad[level - 1])[ij[:, 1] * cols + ij[:, 0]]
         xyz = np.zeros((tables.exists[level - 1].size, 3), np.float32)
-        xyz[pos, 0] = packing.origin + (ij[:, 0] + 0.5) * side
-        xyz[pos, 1] = packing.origin + (ij[:, 1] + 0.5) * side
-        xyz[pos, 2] = vehicle.base_altitude * 2.0 ** (level - 1)
+        xyz[pos, :2] = packing.centers(level)
+        xyz[pos, 2] = altitude(vehicle, level)
         out.append(jnp.asarray(xyz))
     return tuple(out)
 
