@@ -7,6 +7,7 @@ is imported before the arguments and the config are checked.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..config import ConfigError
@@ -32,3 +33,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mcres: interrupted", file=sys.stderr)
         return 130
+
+
+def entry(argv: list[str] | None = None) -> None:
+    """The ``mcres`` program (console script and ``python -m mcres.cli``): :func:`main`, then
+    leave.
+
+    Once JAX has started, a normal interpreter exit tears down its CPU client, thread pools
+    and loaded executables, which took 0.5-1.3 s after a warm ``mcres run`` had written
+    everything (measured on the 2-core development machine). Everything mcres writes is
+    written and closed before :func:`main` returns (atomically, :mod:`mcres.util.files`), so
+    the process flushes its streams and ends with ``os._exit``, skipping only that teardown.
+    Without JAX, or called in-process (tests, notebooks: :func:`main`), nothing changes.
+    """
+    code = main(argv)
+    if "jax" not in sys.modules:
+        sys.exit(code)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code if isinstance(code, int) else 1)

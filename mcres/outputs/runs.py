@@ -9,7 +9,6 @@ from pathlib import Path
 from ..sim.simulate import RunResult
 from ..util.files import staged_folder
 from .folder import write_folder, write_summary
-from .report import write_report
 
 
 def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
@@ -20,6 +19,9 @@ def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
     with staged_folder(out_dir) as staging:
         write_folder(result, staging)
         if report:
+            # Imported here: matplotlib's import is the report's time, not a --no-report run's.
+            from .report import write_report
+
             start = time.perf_counter()
             write_report(staging)
             timings = result.provenance.setdefault("timings_s", {})
