@@ -10,12 +10,14 @@ import argparse
 import os
 import sys
 
+from .. import __version__
 from ..config import ConfigError
 from . import design, places, runs
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mcres", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"mcres {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     runs.add_parsers(sub)
     places.add_parsers(sub)

@@ -23,6 +23,7 @@ from ..engine.failures import build_failure_tables, sampler
 from ..engine.strategy import Strategy
 from ..transits.classes import ClassTables, build_mover_tables
 from ..transits.times import codes_times
+from ..util.programs import SavedPrograms
 from .accumulator import Accumulator
 from .model import Model
 
@@ -80,6 +81,9 @@ class Simulator:
             self.timing = dict(phase_grid=motion.phase_grid,
                                random_phase=motion.failure_phase is None, speed=motion.speed)
         self.tables = model.tables
+        # With a cache folder, the chunk program is traced once per machine (see
+        # mcres.util.programs); without one, traced in every process as before.
+        self.programs = SavedPrograms(cache) if cache is not None else None
         self.selection = model.arrival_ranks(cache)  # SPEC 10's arrival; None: nearest
         if self.mesh is not None:
             # Every device holds its own copy of the tables, made once: arrays on one device
@@ -106,11 +110,19 @@ class Simulator:
                                      self.sharding)
         arrivals = self.classes.device(self._replicated, view=True) if self.classes else None
         key, limit = jax.device_put((key, np.int32(trials)), self._replicated)
-        return run_chunk(self.tables, self.ftables, self.params[index], key, trial_index, limit,
-                         self.movers, arrivals, fail=self.fail, mesh=self.mesh,
-                         strategy=self.strategy, lending=self.model.config.policy.lending,
-                         by_index=self.by_index, selection=self.selection,
-                         **self.timing)
+        timing = dict(self.timing)
+        static = dict(fail=self.fail, mesh=self.mesh, strategy=self.strategy,
+                      lending=self.model.config.policy.lending, by_index=self.by_index,
+                      phase_grid=timing.pop("phase_grid", 0),
+                      random_phase=timing.pop("random_phase", False))
+        if "speed" in timing:  # traced: a sweep over vehicle.speed reuses the program
+            timing["speed"] = jax.device_put(timing["speed"], self._replicated)
+        traced = dict(selection=self.selection, **timing)
+        args = (self.tables, self.ftables, self.params[index], key, trial_index, limit,
+                self.movers, arrivals, traced)
+        if self.programs is not None:
+            return self.programs.call(_run_chunk, args, static)
+        return _run_chunk(*args, **static)
 
     def _complete(self, launched):
         """The rows of a launched chunk, with its transit times (which may wait for it)."""
@@ -171,6 +183,13 @@ class Simulator:
         if previous is not None:
             fold(*previous)
         return acc
+
+
+def _run_chunk(tables, ftables, params, key, index, trials, movers, arrivals, traced, **static):
+    """:func:`run_chunk` with its traced keyword arguments (``traced``) in one positional
+    dict, the form :class:`~mcres.util.programs.SavedPrograms` saves programs of."""
+    return run_chunk(tables, ftables, params, key, index, trials, movers, arrivals, **traced,
+                     **static)
 
 
 def point_params(point) -> dict:

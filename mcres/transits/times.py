@@ -21,6 +21,10 @@ class Times(NamedTuple):
     missing: jax.Array  # (trials,) bool: a class without a table (tabulate and redo)
 
 
+# The chunk program returns Times: a program saved by mcres.util.programs names it so.
+jax.export.register_namedtuple_serialization(Times, serialized_name="mcres.transits.times.Times")
+
+
 def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, counts: tuple,
                 row_base, *, phase_grid: int, random_phase: bool, speed: float) -> Times:
     """One trial's recovery time and distance from its movers' class codes.
