@@ -11,8 +11,24 @@ from pathlib import Path
 
 from ..config import ConfigError
 
-#: When this process began running mcres (for the start-up time the main job reports).
-_STARTED = time.perf_counter()
+
+def _process_start() -> float:
+    """When this process started, on the :func:`time.perf_counter` clock: the interpreter's
+    own start and its imports before this module belong to the main job's start-up too.
+    Linux says when (``/proc``, to 10 ms); elsewhere, when this module was imported."""
+    now = time.perf_counter()
+    try:
+        stat = Path("/proc/self/stat").read_text()
+        ticks = int(stat[stat.rindex(")") + 2:].split()[19])  # field 22: starttime
+        # Both since boot, on one clock: seconds up now, and clock ticks up at the start.
+        age = float(Path("/proc/uptime").read_text().split()[0]) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return now
+    return now - age if 0.0 <= age < 60.0 else now  # anything odd: this module's import
+
+
+#: When this process began (for the start-up time the main job reports).
+_STARTED = _process_start()
 
 
 def _whole(low: int, high: int | None = None):

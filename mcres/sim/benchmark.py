@@ -197,21 +197,32 @@ def mission_bench(model: Model, trials: int, repeats: int) -> dict:
 def main_job_seconds(config_path: Path, trials: int) -> dict:
     """The main job end to end, ``mcres run CONFIG --trials N`` in a fresh process, twice:
     cold (an empty cache folder) and warm (the cache the first run left). Wall seconds, peak
-    memory and the run's own ``timings_s`` for each."""
+    memory and the run's own ``timings_s`` for each, and what those phases leave out of the
+    wall time (``outside_phases_s``: the interpreter's start before the run's clock, and the
+    exit). ``largest_process_rss_mb`` is the peak of the biggest process of the run, the
+    report's child included (``wait4``: the run process and the children it waited for),
+    where ``peak_rss_mb`` is the run process's own."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="mcres-bench-") as folder:
         env = {**os.environ, "MCRES_CACHE_DIR": str(Path(folder) / "cache")}
         for name in ("cold", "warm"):
             run_dir = Path(folder) / name
+            command = [sys.executable, "-m", "mcres.cli", "run", str(config_path),
+                       "--trials", str(trials), "--quiet", "--out", str(run_dir)]
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(config_path),
-                            "--trials", str(trials), "--quiet", "--out", str(run_dir)],
-                           env=env, check=True)
+            child = subprocess.Popen(command, env=env)
+            _, status, usage = os.wait4(child.pid, 0)
             wall = time.perf_counter() - t0
+            child.returncode = os.waitstatus_to_exitcode(status)
+            if child.returncode:
+                raise subprocess.CalledProcessError(child.returncode, command)
             provenance = json.loads((run_dir / "summary.json").read_text())["provenance"]
             out[f"main_job_{name}_s"] = round(wall, 2)
             out[f"main_job_{name}_peak_rss_mb"] = provenance["peak_rss_mb"]
+            out[f"main_job_{name}_largest_process_rss_mb"] = round(usage.ru_maxrss / 1024, 1)
             out[f"main_job_{name}_timings_s"] = provenance["timings_s"]
+            out[f"main_job_{name}_outside_phases_s"] = round(
+                wall - sum(provenance["timings_s"].values()), 2)
     return out
 
 
