@@ -4,8 +4,10 @@ arguments and the config are checked."""
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -113,6 +115,25 @@ def _prepare_jax(args, every_core: bool = False) -> Path | None:
     folder = cache_dir()
     enable_compilation_cache(folder)
     return folder
+
+
+def _preload(*modules: str) -> threading.Thread:
+    """Import ``modules`` in a thread: what a run needs only at its end (the summary's
+    scipy.stats and pandas, a second or more to import), imported while the main thread waits
+    on XLA (loading and running the programs, which releases the GIL). Started once JAX is
+    imported, so the two threads never import the same package at once; join it before
+    anything forks. A failed import is left to the main thread's own, which reports it."""
+
+    def work() -> None:
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 -- reported by the main thread's import
+                return
+
+    thread = threading.Thread(target=work, name="mcres-preload", daemon=True)
+    thread.start()
+    return thread
 
 
 def _devices(text: str | None):

@@ -17,6 +17,7 @@ from .args import (
     _enumeration_flag,
     _phase,
     _positive,
+    _preload,
     _prepare_jax,
     _seed,
     _start_processes,
@@ -29,6 +30,7 @@ def cmd_run(args) -> int:
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
     cache = _prepare_jax(args, every_core=args.coordinator is None)
+    preload = _preload("scipy.stats", "pandas")
     from ..outputs.runs import write_run
     from ..sim.checkpoint import checkpoint_path
     from ..sim.simulate import simulate
@@ -45,6 +47,7 @@ def cmd_run(args) -> int:
         print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
               file=sys.stderr)
         return 130
+    preload.join()  # before the report may fork
     if not writer:
         return 0
     result.provenance["timings_s"] = {"startup": round(started - _STARTED, 3),

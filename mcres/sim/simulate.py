@@ -7,9 +7,9 @@ import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
-import pandas as pd
 
 from .. import __version__
 from ..config import Config, ConfigError
@@ -20,7 +20,9 @@ from .design import plan_design
 from .distributed import run_distributed
 from .model import Model
 from .simulator import Simulator, point_params
-from .summary import point_summary, summary_frame
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass
@@ -38,6 +40,10 @@ class RunResult:
     comms: dict | None = None  # the radio's block (SPEC 9), with a `comms:` config
 
     def summary(self) -> dict:
+        # Imported here: scipy.stats (the intervals) takes a second to import, which the
+        # command line spends in a thread while the engine runs (mcres.cli.args._preload).
+        from .summary import point_summary
+
         models = self.point_models or [self.model] * len(self.points)
         points = [point_summary(p.params, p.acc, m.tables.total_weight)
                   for p, m in zip(self.points, models)]
@@ -52,6 +58,8 @@ class RunResult:
 
     def frame(self) -> pd.DataFrame:
         """A row per point, nested estimates flattened to dotted column names."""
+        from .summary import summary_frame
+
         return summary_frame(self.summary())
 
 

@@ -82,8 +82,10 @@ class Simulator:
                                random_phase=motion.failure_phase is None, speed=motion.speed)
         self.tables = model.tables
         # With a cache folder, the chunk program is traced once per machine (see
-        # mcres.util.programs); without one, traced in every process as before.
-        self.programs = SavedPrograms(cache) if cache is not None else None
+        # mcres.util.programs); without one, or across processes (jax.distributed, whose
+        # shardings span machines), traced in every process as before.
+        self.programs = (SavedPrograms(cache) if cache is not None and jax.process_count() == 1
+                         else None)
         self.selection = model.arrival_ranks(cache)  # SPEC 10's arrival; None: nearest
         if self.mesh is not None:
             # Every device holds its own copy of the tables, made once: arrays on one device
