@@ -104,7 +104,8 @@ class Simulator:
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
-        return self._complete(self._launch(key, start, trials, index))
+        return self._complete(self._launch(key, start, trials, index),
+                              lambda: self._launch(key, start, trials, index))
 
     def _launch(self, key: jax.Array, start: int, trials: int, index: int):
         """:meth:`chunk`'s engine call, dispatched and not waited for."""
@@ -126,22 +127,34 @@ class Simulator:
             return self.programs.call(_run_chunk, args, static)
         return _run_chunk(*args, **static)
 
-    def _complete(self, launched):
-        """The rows of a launched chunk, with its transit times (which may wait for it)."""
+    def _complete(self, launched, again=None):
+        """The rows of a launched chunk, with its transit times (which may wait for it);
+        ``again()`` launches the same chunk anew (see :meth:`transit_times`)."""
         rows, uncovered, high, timing = launched
         if timing is not None:
-            times = self.transit_times(timing)
+            times = self.transit_times(timing, again)
             rows = {**rows, "recovery_ms": times.recovery_ms, "distance_dm": times.distance_dm,
                     "phase_index": timing["row"]}
         return rows, uncovered, high
 
-    def transit_times(self, timing: dict):
+    def transit_times(self, timing: dict, again=None):
         """The chunk's recovery times and distances (the engine's, unless a class or row was
-        missing from the tables: then tabulate what the chunk met and look them up again)."""
+        missing from the tables: then tabulate what the chunk met and look them up again).
+
+        The lookup again is the chunk program itself (``again()``, the same trials) while the
+        tables still fit its view: it is compiled already, where the lookup in the whole
+        tables (:func:`codes_times`) is a program of its own, 1.9 s of a cold UH run's
+        compile. A row has one value wherever it is read from, so the times are the same."""
         times = timing["times"]
         if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
+            view = self.classes.view
+            if again is not None and self.classes.count <= view[0] and \
+                    self.classes.rows_built <= view[1]:
+                times = again()[3]["times"]
+                if not bool(times.missing.any()):
+                    return times
             times = codes_times(*self.classes.device(self._replicated), timing["codes"],
                                 timing["row"], **self.timing)
         return times
@@ -160,7 +173,8 @@ class Simulator:
         first = acc.trials if first is None else first
 
         def fold(start, out):
-            rows, uncovered, high = jax.device_get(self._complete(out))
+            again = lambda: self._launch(key, start, trials, index)  # noqa: E731
+            rows, uncovered, high = jax.device_get(self._complete(out, again))
             valid = min(self.chunk_size, trials - start)
             rows = {k: np.asarray(v)[:valid] for k, v in rows.items()}
             acc.add(rows, np.asarray(uncovered, np.int64), np.asarray(high, np.int64),
