@@ -218,8 +218,10 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
                              packing_s)
     compile_s = sum(s.compile_s or 0.0 for s in simulators)
     tables_s = sum(s.classes.build_seconds for s in simulators if s.classes is not None)
+    load_s = sum(s.classes.load_seconds for s in simulators if s.classes is not None)
     provenance["compile_s"] = round(compile_s, 3)
-    provenance["timings_s"].update(compile=round(compile_s, 3), arrival_tables=round(tables_s, 3),
+    provenance["timings_s"].update(compile=round(compile_s, 3),
+                                   arrival_tables=round(tables_s + load_s, 3),
                                    simulation=round(max(wall - compile_s - tables_s, 0.0), 3))
     provenance["design"] = {"points": len(points), "packings": plan.packings,
                             "models": len(plan.groups)}
@@ -234,6 +236,8 @@ def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
                 trials_run: int, resumed_from: int, packing_s: float) -> dict:
     compile_s = simulator.compile_s or 0.0
     tables_s = simulator.classes.build_seconds if simulator.classes is not None else 0.0
+    # Rows read from the cache were read before the chunks (not inside ``wall``).
+    load_s = simulator.classes.load_seconds if simulator.classes is not None else 0.0
     return {
         "mcres": __version__,
         "jax": jax.__version__,
@@ -252,7 +256,7 @@ def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
         "compile_s": round(compile_s, 3),
         "trials_per_s": round(trials_run / wall, 1) if wall > 0 else None,
         "timings_s": {"packing": round(packing_s, 3), "compile": round(compile_s, 3),
-                      "arrival_tables": round(tables_s, 3),
+                      "arrival_tables": round(tables_s + load_s, 3),
                       "simulation": round(max(wall - compile_s - tables_s, 0.0), 3)},
     }
 

@@ -187,6 +187,7 @@ class ClassTables:
         self.rows_built = 0
         self.saved_rows = 0  # rows already in the disk cache (see save)
         self.build_seconds = 0.0
+        self.load_seconds = 0.0  # reading the cache (see load)
         self._device = {}
 
 
@@ -262,7 +263,13 @@ class ClassTables:
     def load(self, folder: Path) -> bool:
         """Take the rows saved in the cache ``folder`` by an earlier run, if any: a row
         depends only on its class and failure phase, so results are the same either way."""
-        path = self.cache_file(folder)
+        t0 = time.perf_counter()
+        try:
+            return self._load(self.cache_file(folder))
+        finally:  # the arrival tables' time too (0.3-0.9 s for UH's rows), before any chunk
+            self.load_seconds += time.perf_counter() - t0
+
+    def _load(self, path: Path) -> bool:
         try:
             with np.load(path) as saved:
                 arrays = {name: saved[name] for name in ("pool", "index", "lookup", "codes")}
@@ -277,8 +284,12 @@ class ClassTables:
         size = len(self.pool)
         while size < self.rows_built:
             size *= 2
-        self.pool = np.zeros((size, self.pool.shape[1]), np.float32)
-        self.pool[: self.rows_built] = np.concatenate([arrays["pool"]] * 2, axis=1)
+        # Each half written in place: no doubled temporary, and only the unused rows zeroed.
+        half = arrays["pool"].shape[1]
+        self.pool = np.empty((size, 2 * half), np.float32)
+        self.pool[: self.rows_built, :half] = arrays["pool"]
+        self.pool[: self.rows_built, half:] = arrays["pool"]
+        self.pool[self.rows_built:] = 0.0
         self.saved_rows = self.rows_built
         self._device = {}
         return True
