@@ -189,13 +189,13 @@ def cmd_report(args) -> int:
 
 def cmd_check(args) -> int:
     config = load_config(args.config)
-    _prepare_jax(args)
+    cache = _prepare_jax(args)  # the arrival and sortie tables too, as mcres run's
     from ..outputs.gate import check, check_writable, format_table, write_junit
 
     if args.junit:
         check_writable(args.junit)
     result = check(config, trials=args.trials, seed=args.seed,
-                   until_decided=args.until_decided, max_trials=args.max_trials)
+                   until_decided=args.until_decided, max_trials=args.max_trials, cache=cache)
     if args.junit:
         write_junit(result, args.junit)
     if args.json:

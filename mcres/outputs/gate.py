@@ -265,20 +265,14 @@ class CheckResult:
 
 
 def check(config: Config, trials: int | None = None, seed: int | None = None,
-          until_decided: bool = False, max_trials: int | None = None) -> CheckResult:
+          until_decided: bool = False, max_trials: int | None = None,
+          cache: Path | None = None) -> CheckResult:
     """Judge ``config.expect``: ``trials`` per point (default ``run.trials``), or in the
-    sequential mode looks from ``trials`` doubling up to ``max_trials``."""
-    if not config.expect:
-        raise ConfigError("expect", "the config has no expectations to check; add an expect: "
-                                    "list (metric, op, value, confidence, at)")
-    problems = expectation_problems(config)
-    if problems:
-        k, key, problem = problems[0]
-        raise ConfigError(f"expect.{k}.{key}", problem)
-    if until_decided and max_trials is None:
-        raise ConfigError("--max-trials", "is required with --until-decided")
-    if max_trials is not None and not until_decided:
-        raise ConfigError("--max-trials", "only applies with --until-decided")
+    sequential mode looks from ``trials`` doubling up to ``max_trials``. ``cache``: the
+    folder ``mcres run`` takes arrival and sortie class tables from and leaves them in
+    (:mod:`mcres.util.cache`; None: built in memory only), so a gate on a timed config
+    builds them once, not on every check."""
+    _refuse_bad_check(config, until_decided, max_trials)
     config = config.with_run(trials=trials, seed=seed)
     first, seed = config.run.trials, config.run.seed
     if until_decided and max_trials < first:
@@ -297,7 +291,7 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
                            time.perf_counter() - start)
     expect, metrics = [e for e, _ in sampled], [m for _, m in sampled]
     chunk = min(config.run.chunk_size, first)
-    where = _point_simulators(config, chunk)
+    where = _point_simulators(config, chunk, cache)
     index = [point_index(config, e.at) for e in expect]
     # One accumulator per failure setting of a model: the headline repeated as a sweep value
     # runs once.
@@ -315,7 +309,7 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
             simulator.run_point(local, n, seed, acc=acc)  # continues acc from acc.trials
         # Sorties are keyed by index too: n of them from scratch are the first n of any run.
         headline = where(0)[0].model
-        totals = run_mission(headline, n, seed, at=at) if sorties else None
+        totals = run_mission(headline, n, seed, at=at, cache=cache) if sorties else None
         radio_timed = any(metric.startswith("radio_recovery") for metric, _ in metrics)
         radio = (run_comms(headline, n, seed, times=radio_timed)
                  if any(metric in COMMS_METRICS for metric, _ in metrics) else None)
@@ -334,10 +328,28 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
                                     b.low, b.high, verdict(e.op, e.value, b.low, b.high)))
         if all(v.verdict != INCONCLUSIVE for v in verdicts):
             break
+    if cache is not None:  # the arrival rows the looks built, for the next check (or run)
+        for simulator in {id(s): s for s, _, _ in runs.values()}.values():
+            simulator.save_tables(cache)
     exact_in, sampled_in = iter(verdicts_exact), iter(verdicts)  # the config's order
     ordered = [next(exact_in) if x else next(sampled_in) for x in exact]
     return CheckResult(config, ordered, seed, n, looks, until_decided,
                        time.perf_counter() - start)
+
+
+def _refuse_bad_check(config: Config, until_decided: bool, max_trials: int | None) -> None:
+    """A check with nothing to judge, a bad expectation or a bad pair of flags: exit 2."""
+    if not config.expect:
+        raise ConfigError("expect", "the config has no expectations to check; add an expect: "
+                                    "list (metric, op, value, confidence, at)")
+    problems = expectation_problems(config)
+    if problems:
+        k, key, problem = problems[0]
+        raise ConfigError(f"expect.{k}.{key}", problem)
+    if until_decided and max_trials is None:
+        raise ConfigError("--max-trials", "is required with --until-decided")
+    if max_trials is not None and not until_decided:
+        raise ConfigError("--max-trials", "only applies with --until-decided")
 
 
 def _exact_verdicts(config: Config, claims: list) -> list[Verdict]:
@@ -375,12 +387,13 @@ def _exact_verdicts(config: Config, claims: list) -> list[Verdict]:
     return out
 
 
-def _point_simulators(config: Config, chunk: int) -> Callable[[int], tuple[Simulator, int]]:
+def _point_simulators(config: Config, chunk: int, cache: Path | None = None
+                      ) -> Callable[[int], tuple[Simulator, int]]:
     """Point index -> (the simulator that runs it, its index among that simulator's points).
     A design sweep's points (issue 18) run on the simulators of their own models, built only
     for the points the claims name."""
     if not config.design:
-        simulator = Simulator(Model(config), chunk_size=chunk)
+        simulator = Simulator(Model(config), chunk_size=chunk, cache=cache)
         return lambda i: (simulator, i)
     plan, simulators = plan_design(config), {}
 
@@ -388,7 +401,8 @@ def _point_simulators(config: Config, chunk: int) -> Callable[[int], tuple[Simul
         point = plan.points[i]
         if point.group not in simulators:
             model, settings = plan.groups[point.group]
-            simulators[point.group] = Simulator(model, chunk_size=chunk, points=settings)
+            simulators[point.group] = Simulator(model, chunk_size=chunk, points=settings,
+                                                cache=cache)
         return simulators[point.group], point.index
     return where
 

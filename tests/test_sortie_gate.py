@@ -1,0 +1,71 @@
+"""``mcres check`` on a timed sortie config keeps its class tables in the cache folder, as
+``mcres run`` does (issue 16): the second check builds nothing; ``--no-cache`` leaves
+nothing behind."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mcres.cli import main
+
+# Timed sorties on a small area, a coarse phase grid: the sortie class tables take seconds.
+TIMED = """
+area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
+vehicle: {min_loiter_radius: 60, speed: 15}
+transitions: {enabled: true, phase_grid: 12}
+mission: {duration_s: 3600, mtbf_s: 1200}
+run: {trials: 32}
+expect:
+  - {metric: mission_coverage_mean, op: "<=", value: 1.0}
+"""
+
+
+@pytest.fixture
+def builds(monkeypatch):
+    """How many times the sortie class tables were computed (not read from the cache)."""
+    from mcres.transits import sortie_tables
+
+    calls = []
+    real = sortie_tables.class_arrivals
+    monkeypatch.setattr(sortie_tables, "class_arrivals",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    return calls
+
+
+def _files(folder):
+    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*")
+            if p.is_file() and "xla" not in p.parts}
+
+
+def test_second_check_reads_the_sortie_tables_from_the_cache(tmp_path, monkeypatch, builds,
+                                                             capsys):
+    config = tmp_path / "timed.yaml"
+    config.write_text(TIMED)
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("MCRES_CACHE_DIR", str(cache))
+    assert main(["check", str(config), "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert len(builds) == 1
+    saved = _files(cache)
+    assert any(p.parts[0] == "sortie-arrivals" for p in saved), saved
+    assert main(["check", str(config), "--json"]) == 0
+    assert len(builds) == 1  # read back, not rebuilt
+    assert _files(cache) == saved  # no new or rewritten table
+    second = json.loads(capsys.readouterr().out)
+    assert [v["estimate"] for v in second["verdicts"]] == [v["estimate"]
+                                                         for v in first["verdicts"]]
+
+
+def test_check_without_the_cache_builds_every_time_and_writes_nothing(tmp_path, monkeypatch,
+                                                                      builds, capsys):
+    config = tmp_path / "timed.yaml"
+    config.write_text(TIMED)
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("MCRES_CACHE_DIR", str(cache))
+    for _ in range(2):
+        assert main(["check", str(config), "--no-cache", "--json"]) == 0
+    capsys.readouterr()
+    assert len(builds) == 2
+    assert not cache.exists()
