@@ -114,7 +114,8 @@ BAD = {
                     "sweep point vehicle.speed = 300"),
     "unsweepable": ("sweep: {param: run.trials, values: [1]}", "run cannot be swept"),
     "mission sweep": ("mission: {duration_s: 600, mtbf_s: 900}\n"
-                      "sweep: {param: mission.mtbf_s, values: [600]}", "mission.* cannot be swept"),
+                      "sweep: {param: mission.mtbf_s, values: [600, 0]}",
+                      "sweep point mission.mtbf_s = 0"),
     "comms sweep": ("comms: {range_m: 300, heartbeat_s: 1, timeout_beats: 3}\n"
                     "sweep: {param: comms.range_m, values: [200, -5]}",
                     "sweep point comms.range_m = -5"),

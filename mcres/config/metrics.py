@@ -143,6 +143,18 @@ def _shown(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
+def _duration(config: Config, at) -> float:
+    """The sortie's length at an expectation's point (a sweep may vary it); the headline's
+    where ``at`` does not name a point."""
+    try:
+        index = point_index(config, at)
+    except ConfigError:
+        index = 0  # reported on its own below
+    if index and config.design:
+        return config.design_points()[index][1].mission.duration_s
+    return config.mission.duration_s
+
+
 def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
     """``(index, field, problem)`` for every expectation the config cannot judge."""
     problems = []
@@ -163,12 +175,13 @@ def expectation_problems(config: Config) -> list[tuple[int, str, str]]:
             if metric.mission and config.mission is None:
                 problems.append((k, "metric", f"{e.metric} is judged over sorties: the config "
                                  "needs a mission: block (SPEC 8)"))
-            elif metric.seconds and parse_metric(e.metric, 1)[1] > config.mission.duration_s:
-                problems.append((k, "metric", f"{e.metric} asks past the sortie's end "
-                                 f"(mission.duration_s = {config.mission.duration_s:g})"))
-            elif metric.mission and e.at is not None:
+            elif metric.mission and e.at is not None and not config.design:
                 problems.append((k, "at", f"{e.metric} is judged over the sorties, which "
-                                 "have no sweep point"))
+                                 "have no sweep point but in a sweep over mission.* (or "
+                                 "any other design sweep)"))
+            elif metric.seconds and parse_metric(e.metric, 1)[1] > _duration(config, e.at):
+                problems.append((k, "metric", f"{e.metric} asks past the sortie's end "
+                                 f"(mission.duration_s = {_duration(config, e.at):g})"))
             if metric.comms and config.comms is None:
                 problems.append((k, "metric", f"{e.metric} is judged over radio links: the "
                                  "config needs a comms: block (SPEC 9)"))

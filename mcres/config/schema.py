@@ -393,12 +393,11 @@ def _check_sweep_path(config: Config, path: str) -> None:
     if parts[0] in UNSWEEPABLE:
         raise ValueError(f"sweep.param {path!r}: {parts[0]} cannot be swept "
                          f"(sweepable: any single value outside {', '.join(UNSWEEPABLE)})")
-    # The sorties run on the headline config beside the trials, so a design point's own
-    # mission: values would change nothing it reports. (A point's comms: values are its
-    # own: the radio pass runs every point of a sweep.)
-    if parts[0] == "mission":
-        raise ValueError(f"sweep.param {path!r}: sorties run on the headline config only; "
-                         "mission.* cannot be swept yet")
+    # A point's mission: values are its own (issue 16): the sorties run at every point of
+    # a sweep, as the radio pass does for comms:. Without a mission: block there is nothing
+    # to sweep.
+    if parts[0] == "mission" and config.mission is None:
+        raise ValueError(f"sweep.param {path!r}: the config has no mission: block (SPEC 8)")
     if parts[0] == "failures" and len(parts) == 2 and parts[1] not in SWEEPABLE[config.failures.model]:
         allowed = ", ".join(f"failures.{p}" for p in SWEEPABLE[config.failures.model])
         raise ValueError(f"sweep.param {path!r} is not a parameter of the "

@@ -303,22 +303,22 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
         runs.setdefault(keys[-1], (simulator, local, Accumulator(tables.levels, tables.n)))
 
     at = tuple(sorted({arg for metric, arg in metrics if metric == "survival_at"}))
-    sorties = any(metric in MISSION_BOUNDS for metric, _ in metrics)
     for n in looks:
         for simulator, local, acc in runs.values():
             simulator.run_point(local, n, seed, acc=acc)  # continues acc from acc.trials
         # Sorties are keyed by index too: n of them from scratch are the first n of any run.
         headline = where(0)[0].model
-        totals = run_mission(headline, n, seed, at=at, cache=cache) if sorties else None
+        totals = {i: _sorties(config, where, i, n, seed, at, cache)
+                  for i, (metric, _) in zip(index, metrics) if metric in MISSION_BOUNDS}
         radio_timed = any(metric.startswith("radio_recovery") for metric, _ in metrics)
         radio = (run_comms(headline, n, seed, times=radio_timed)
                  if any(metric in COMMS_METRICS for metric, _ in metrics) else None)
         verdicts = []
-        for e, (metric, level), key in zip(expect, metrics, keys):
+        for e, (metric, level), key, i in zip(expect, metrics, keys, index):
             simulator, local, acc = runs[key]
             c = look_confidence(e.confidence, len(looks))
             if metric in MISSION_BOUNDS:
-                b = MISSION_BOUNDS[metric](totals, simulator.model.tables, level, c)
+                b = MISSION_BOUNDS[metric](totals[i], simulator.model.tables, level, c)
             elif metric in COMMS_METRICS:
                 b = COMMS_BOUNDS[COMMS_METRICS[metric]](radio, c)
             else:
@@ -335,6 +335,14 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
     ordered = [next(exact_in) if x else next(sampled_in) for x in exact]
     return CheckResult(config, ordered, seed, n, looks, until_decided,
                        time.perf_counter() - start)
+
+
+def _sorties(config: Config, where: Callable, i: int, trials: int, seed: int, at: tuple,
+             cache: Path | None):
+    """The sorties of point ``i`` (0: the headline), on its own config in a design sweep
+    (a sweep over ``mission.mtbf_s``, say), with the survival counts at the times ``at``."""
+    point = config.design_points()[i][1] if i and config.design else None
+    return run_mission(where(i)[0].model, trials, seed, at=at, cache=cache, config=point)
 
 
 def _refuse_bad_check(config: Config, until_decided: bool, max_trials: int | None) -> None:

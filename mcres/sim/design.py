@@ -61,10 +61,11 @@ def geometry_key(config: Config) -> str:
 
 def model_key(config: Config) -> str:
     """Everything but the failure setting, the radio (SPEC 9: only the comms pass reads it,
-    with each point's own ``comms:``) and the run's name: two points with the same key run on
+    with each point's own ``comms:``), the sortie (SPEC 8: only the sorties read it, with
+    each point's own ``mission:``) and the run's name: two points with the same key run on
     one model and one simulator, as two of its failure settings."""
     rest = config.model_dump(mode="json", exclude={"name", "failures", "sweep", "expect",
-                                                   "comms"})
+                                                   "comms", "mission"})
     return json.dumps([rest, config.failures.model], sort_keys=True)
 
 

@@ -22,7 +22,7 @@ from ..engine.mission import run_sorties
 from ..engine.tables import Tables
 from .model import Model
 from .radio_mc import fold_sortie_radio, sortie_program, sortie_radio_summary
-from .stats import mean_bounds, wilson_interval
+from .stats import mean_bounds, quantile_bounds, wilson_interval
 
 #: Sample times over a sortie (both ends included) for the survival and coverage curves.
 GRID_POINTS = 97
@@ -154,12 +154,14 @@ def _flights(model: Model, cache):
 
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
                 chunk_size: int = MISSION_CHUNK, progress=None, at: tuple = (),
-                cache=None) -> MissionTotals:
+                cache=None, config=None) -> MissionTotals:
     """Every sortie of ``model``'s config (``mission:`` set): totals for the summary (and
     the sorties still fully covered at the times ``at``, for the gate). With transitions,
     movers fly: their class tables are built first (or read from the cache folder
-    ``cache``, :mod:`mcres.util.cache`, and left there; None: no cache)."""
-    config = model.config
+    ``cache``, :mod:`mcres.util.cache`, and left there; None: no cache). ``config``: a
+    design point's own config run on ``model`` (its mission:, failures: and comms: may
+    differ from the model's; :func:`design_missions`)."""
+    config = model.config if config is None else config
     mission = config.mission
     trials = config.run.trials if trials is None else trials
     seed = config.run.seed if seed is None else seed
@@ -186,7 +188,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
                             jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
                             jnp.asarray(totals.grid), flights, jnp.int32(phase)), d)
             for d in devices[:parts]]
-    heard = sortie_program(model) if radio else None
+    heard = sortie_program(model, config.comms) if radio else None
     t0 = time.perf_counter()
     for start in range(0, trials, size):
         outs = []
@@ -260,6 +262,7 @@ def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict
             "lost_fraction": totals.lost / t,
             "restricted_mean": totals.loss_s / t,
             "p05": _loss_quantile(totals.loss_hist, 0.05),
+            "p05_ci": _loss_p05_interval(totals),
             "p50": _loss_quantile(totals.loss_hist, 0.50),
         },
         "survival": {"time_s": times, "fraction": [float(s / t) for s in totals.surviving],
@@ -272,6 +275,15 @@ def mission_summary(config, totals: MissionTotals, total: int, top: int) -> dict
     }
 
 
+def _loss_p05_interval(totals: MissionTotals) -> list[float]:
+    """Two-sided 95 % interval of the loss time's 5 % quantile (seconds): the gate's
+    order-statistic bounds (``loss_time_p05``), each side at 97.5 %."""
+    j = np.arange(len(totals.loss_hist), dtype=float)
+    _, low, high = quantile_bounds(totals.loss_hist, 0.05, 0.975, j,
+                                   np.minimum(j + 1, totals.duration))
+    return [float(low), float(high)]
+
+
 def _recovery(totals: MissionTotals) -> dict:
     """Recovery time over the sorties' events (the latest arrival minus the event's time, 0
     where nobody moved), seconds; quantiles to RECOVERY_BIN_S, rounded down."""
@@ -281,3 +293,25 @@ def _recovery(totals: MissionTotals) -> dict:
     q = lambda p: _loss_quantile(totals.recovery_hist, p) * RECOVERY_BIN_S  # noqa: E731
     return {"events": events, "mean": totals.recovery_s / events, "p50": round(q(0.5), 6),
             "p95": round(q(0.95), 6), "max": totals.recovery_max}
+
+
+def design_missions(config, plan, cache=None) -> dict:
+    """The ``mission`` block of a design sweep (:class:`mcres.sim.design.DesignPlan`): the
+    headline's sorties, then under ``sweep`` one block per point, each with its swept
+    ``values``, every point's sorties on its own config (its ``mission.mtbf_s``, say).
+
+    Points that differ only in ``mission:`` share one model (:func:`mcres.sim.design.model_key`)
+    and so its sortie class tables, and they share one compiled program: the duration and
+    the MTBF are traced arguments and the time grid has GRID_POINTS times whatever the
+    duration, so no shape changes between them.
+    """
+    blocks = []
+    for d in plan.points:
+        tables = d.model.tables
+        block = mission_summary(d.config, run_mission(d.model, cache=cache, config=d.config),
+                                tables.total_weight,
+                                tables.total_weight * 2 ** (tables.levels - 1))
+        blocks.append(block)
+    axes = ", ".join(a.param for a in config.sweep_axes)
+    points = [{"values": dict(d.values), **b} for d, b in zip(plan.points[1:], blocks[1:])]
+    return {**blocks[0], "sweep": {"param": axes, "points": points}}

@@ -250,10 +250,11 @@ def _point(p: dict, bound: float, total_weight: int) -> dict:
     return out
 
 
-def sortie_program(model: Model):
+def sortie_program(model: Model, comms=None):
     """:func:`mcres.engine.mission.run_sorties`'s call, over radio links (SPEC 8 + 9): the
-    same trials through :func:`mcres.engine.comms_sorties.run_heard_sorties`."""
-    comms = model.config.comms
+    same trials through :func:`mcres.engine.comms_sorties.run_heard_sorties`; ``comms``: a
+    design point's own radio (default the model's)."""
+    comms = model.config.comms if comms is None else comms
     geometry = node_geometry(model.packing, model.config.vehicle, model.tables)
     range_m, delay = jnp.float32(comms.range_m), jnp.float32(comms.detection_delay)
 

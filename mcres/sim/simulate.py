@@ -161,6 +161,16 @@ def _mission(model: Model, cache: Path | None = None) -> dict | None:
                            tables.total_weight * 2 ** (tables.levels - 1))
 
 
+def _design_mission(config: Config, plan, cache: Path | None) -> dict | None:
+    """The sorties of every point of a design sweep (a ``sweep:`` over ``mission.*`` among
+    them), each on its own config's ``mission:``; None without ``mission:``."""
+    if config.mission is None:
+        return None
+    from .mission import design_missions
+
+    return design_missions(config, plan, cache)
+
+
 def _comms(model: Model) -> dict | None:
     """The trials over radio links of a ``comms:`` config (SPEC 9); None without one."""
     if model.config.comms is None:
@@ -218,7 +228,7 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
     return RunResult(config, plan.points[0].model, points, provenance,
                      point_models=[d.model for d in plan.points],
                      design=[d.fields() for d in plan.points],
-                     mission=_mission(plan.points[0].model, cache),
+                     mission=_design_mission(config, plan, cache),
                      comms=_design_comms(config, plan))
 
 

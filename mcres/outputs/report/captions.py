@@ -128,7 +128,22 @@ def _mission_specs(mission: dict) -> list[FigureSpec]:
             f"sortie, coverage is {mission['coverage_mean']['mean']:.4f} and QoC "
             f"{mission['qoc_mean']['mean']:.4f}.",
             lambda fig: figures.coverage_over_time(mission, fig=fig)),
-    ]
+    ] + _mission_sweep_specs(mission)
+
+
+def _mission_sweep_specs(mission: dict) -> list[FigureSpec]:
+    """A one-axis sweep of a run of sorties (``sweep: {param: mission.mtbf_s}``, issue 16):
+    its figure against the swept value; none for a grid or without a sweep."""
+    sweep = mission.get("sweep")
+    if not sweep or "," in sweep["param"]:
+        return []
+    return [FigureSpec(
+        "fig-mission-sweep", f"Sorties against {sweep['param']}",
+        f"Each point is a Monte Carlo of {sweep['points'][0]['trials']:,} sorties on the "
+        f"same trial keys: the share that keep full coverage to the end (95 % Wilson "
+        f"interval), the time-averaged coverage (95 % interval) and the loss time's 5 % "
+        f"quantile (95 % order-statistic interval; censored at the sortie's end).",
+        lambda fig: figures.mission_sweep(mission, fig=fig))]
 
 
 def _add_transit_specs(specs: list[FigureSpec], run: SavedRun, transits: Transits) -> None:
