@@ -26,7 +26,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .quadtree import _spread
 from .tables import Tables, quad_order
 
 
@@ -129,19 +128,32 @@ def arrivals(ft: FlightTables, N: int, g: Legs, refs, arrive):
 
 
 def earliest(tables: Tables, grids: list, arrive) -> list:
-    """Per level ``l``, on the leaf grid: ``E_l``, the earliest arrival of a UAV planned
-    over the leaf at a level ``<= l`` (+inf: none)."""
+    """Per level ``l``, per UAV's leaf (its leaf ``u``, in id order): ``E_l(u)``, the
+    earliest arrival of a UAV planned over the leaf at a level ``<= l`` (+inf: none).
+
+    Flat (n,) vectors over the deployed leaves, not the quad-order leaf grid: the grid's
+    tiny trailing axes made this the event loop's largest cost (CHANGELOG). In quad order a
+    leaf's ancestor at level ``l`` is its flat leaf-grid index modulo that level's grid
+    size (the finer quadrants are the leading axes), so each level is two gathers of n.
+    """
     n = tables.n
+    pos = tables.leaf_pos
     out, best = [], None
     for lv, g in enumerate(grids, start=1):
+        flat = g.ravel()
+        occupant = flat[pos % flat.shape[0]].astype(jnp.int32)
         if lv == 1:  # nobody moves to level 1: its UAVs have been there from t = 0
-            here = jnp.where(g >= 0, 0.0, jnp.inf)
+            here = jnp.where(occupant >= 0, 0.0, jnp.inf)
         else:
-            here = jnp.where(g >= 0, arrive[jnp.clip(g, 0, n - 1).astype(jnp.int32)], jnp.inf)
-        here = _spread(here, lv - 1)
+            here = jnp.where(occupant >= 0, arrive[jnp.clip(occupant, 0, n - 1)], jnp.inf)
         best = here if best is None else jnp.minimum(best, here)
         out.append(best)
     return out
+
+
+def _leaf_weights(tables: Tables):
+    """Each deployed leaf's weight, in UAV id order (the leaves of :func:`earliest`)."""
+    return tables.weight.ravel()[tables.leaf_pos]
 
 
 def steps(levels: int) -> list[int]:
@@ -152,7 +164,7 @@ def steps(levels: int) -> list[int]:
 def interval(tables: Tables, E: list, t0, t1):
     """Lost coverage and quality weight integrated over ``[t0, t1)`` (weight x s)."""
     span = (t1 - t0).astype(jnp.float32)
-    w = tables.weight.astype(jnp.float32)
+    w = _leaf_weights(tables).astype(jnp.float32)
     late = [(w * jnp.minimum(span, jnp.maximum(0.0, e - t0))).sum() for e in E]
     quality = sum(d * x for d, x in zip(steps(tables.levels), late))
     return late[-1], quality
@@ -160,7 +172,7 @@ def interval(tables: Tables, E: list, t0, t1):
 
 def sample(tables: Tables, E: list, at):
     """Covered and quality weight (int32) at time ``at``."""
-    w = tables.weight
+    w = _leaf_weights(tables)
     cov = [(w * (e <= at)).sum(dtype=jnp.int32) for e in E]
     return cov[-1], sum(d * c for d, c in zip(steps(tables.levels), cov))
 
