@@ -29,8 +29,8 @@ from ..folder import SavedRun, load_saved_run
 from .captions import figure_specs
 from .design import coverage_figure, design_figure, design_table
 from .example import Transits, example_scenario, transits
-from .parallel import Background
-from .pdf import PDF_METADATA, RC, _figure_page, _png_data_uri, _TextPages
+from .pdf import PDF_METADATA, RC, _figure_page, _TextPages
+from .raster import figure_crop, png_data_uris
 from .tables import (
     flights_table,
     headline_table,
@@ -121,16 +121,10 @@ def write_report(run_dir: Path) -> list[Path]:
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
 
-    def png(index: int) -> str:
-        with mpl.rc_context(RC):
-            return _png_data_uri(*_figure_page(specs[index], index + 1))
-
-    # The PNGs in a second process while this one writes the PDF (started before the PDF
-    # is opened, so the child holds no handle on it); alone, each page serves both.
-    background = Background(png, len(specs))
     srcs: list[str] = []
 
     def write_pdf(path: Path) -> None:
+        crops = []
         with mpl.rc_context(RC), PdfPages(path, metadata=PDF_METADATA) as pdf:
             pages = _TextPages(pdf)
             pages.heading(title, size=15)
@@ -140,12 +134,13 @@ def write_report(run_dir: Path) -> list[Path]:
             pages.flush()
             for number, spec in enumerate(specs, start=1):
                 page, body = _figure_page(spec, number)
-                if not background.running:
-                    srcs.append(_png_data_uri(page, body))
+                crops.append(figure_crop(pdf.get_pagecount(), page, body))
                 pdf.savefig(page)
             for table in back:
                 pages.table(table)
             pages.flush()
+        # The HTML's PNGs from the finished PDF (:mod:`.raster`): each page drawn once.
+        srcs[:] = png_data_uris(path, crops)
 
     def write_html(path: Path) -> None:
         rendered = [{"id": spec.id, "number": number, "title": spec.title,
@@ -159,10 +154,6 @@ def write_report(run_dir: Path) -> list[Path]:
         )
         path.write_text(html, encoding="utf-8")
 
-    try:
-        atomic_write(pdf_path, write_pdf)
-    finally:
-        if background.running:
-            srcs[:] = background.results()  # waits for the child (and reaps it on error)
+    atomic_write(pdf_path, write_pdf)
     atomic_write(html_path, write_html)
     return [html_path, pdf_path]

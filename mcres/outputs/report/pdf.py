@@ -2,22 +2,16 @@
 
 from __future__ import annotations
 
-import base64
-import io
 import textwrap
 
 import numpy as np
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure, SubFigure
 from matplotlib.table import Table as MplTable
-from matplotlib.transforms import Bbox
 
 from .. import figures
 from .captions import FigureSpec
 from .tables import Table
-
-PNG_DPI = 120
-
 
 #: matplotlib settings while the report is written: the figures' type sizes, TrueType fonts
 #: in the PDF, and the salt that makes SVG ids reproducible, should a figure be saved as SVG.
@@ -29,9 +23,6 @@ RC = {
 
 
 PDF_METADATA = {"Creator": None, "Producer": None, "CreationDate": None}
-
-
-PNG_METADATA = {"Software": None}
 
 
 def _freeze_layout(fig: Figure) -> Figure:
@@ -55,16 +46,6 @@ def _freeze_layout(fig: Figure) -> Figure:
 
     snap(fig)
     return fig
-
-
-def _png_data_uri(page: Figure, body: SubFigure) -> str:
-    """The figure part of a figure page as a PNG (the HTML gives the heading and caption)."""
-    buffer = io.BytesIO()
-    # In inches, with a margin so that text touching the subfigure's edge is not cut.
-    box = body.bbox.transformed(page.dpi_scale_trans.inverted())
-    box = Bbox.from_extents(box.x0, box.y0 - 0.06, box.x1, box.y1 + 0.06)
-    page.savefig(buffer, format="png", dpi=PNG_DPI, metadata=PNG_METADATA, bbox_inches=box)
-    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
 
 
 def _figure_page(spec: FigureSpec, number: int) -> tuple[Figure, SubFigure]:

@@ -1,0 +1,107 @@
+"""The report in seconds (issue 15, item 4): what makes it quicker changes none of its content.
+
+The HTML's PNGs are rasterised from the PDF's figure pages (``outputs/report/raster.py``)
+instead of being drawn a second time with Agg; these tests hold them to the picture Agg
+draws of the same page, and the report to the same bytes from the same run folder. Speed
+itself is measured by hand and in ``mcres bench``, never here.
+"""
+
+import base64
+import io
+import re
+import shutil
+
+import numpy as np
+import pytest
+from matplotlib.transforms import Bbox
+from PIL import Image
+from test_time_to_answer import coarse
+
+import mcres.outputs.report.build as build
+from mcres.outputs.folder import load_saved_run
+from mcres.outputs.report import write_report
+from mcres.outputs.report.pdf import RC, _figure_page
+from mcres.outputs.report.raster import MARGIN_IN, PNG_DPI
+from mcres.outputs.runs import write_run
+from mcres.sim.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def small_run_dir(uh_config, tmp_path_factory):
+    config = coarse(uh_config).model_copy(
+        update={"sweep": uh_config.sweep.model_copy(update={"values": [0, 19]}), "expect": []})
+    return write_run(simulate(config, trials=128, seed=0, chunk_size=128),
+                     tmp_path_factory.mktemp("speed") / "uh", report=False)
+
+
+@pytest.fixture(scope="module")
+def report_files(small_run_dir, tmp_path_factory):
+    """The report written twice from copies of one run folder: the files of each."""
+    files = []
+    for name in ("a", "b"):
+        folder = tmp_path_factory.mktemp("report") / name
+        shutil.copytree(small_run_dir, folder)
+        before = {p.name: p.read_bytes() for p in folder.iterdir()}
+        write_report(folder)
+        after = {p.name: p.read_bytes() for p in folder.iterdir()}
+        files.append((before, after))
+    return files
+
+
+def _pngs(html: bytes) -> list[Image.Image]:
+    found = re.findall(rb'src="data:image/png;base64,([^"]+)"', html)
+    return [Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB") for data in found]
+
+
+def test_the_report_is_a_function_of_the_run_folder(report_files):
+    (before, a), (_, b) = report_files
+    assert a == b  # same run folder, same bytes
+    assert sorted(set(a) - set(before)) == ["report.html", "report.pdf"]  # no partial file
+    # The run's own files are left byte for byte as they were.
+    for name in ("summary.json", "accumulators.npz", "config.yaml"):
+        assert a[name] == before[name], name
+    for figure in ("fig-deployment-paths", "fig-transitions", "fig-transition-detail"):
+        assert f'id="{figure}"'.encode() in a["report.html"], figure
+
+
+def _agg_png(spec, number: int) -> Image.Image:
+    """The figure part of the figure's page as Agg draws it (the report's PNG before)."""
+    import matplotlib as mpl
+
+    with mpl.rc_context(RC):
+        page, body = _figure_page(spec, number)
+        box = body.bbox.transformed(page.dpi_scale_trans.inverted())
+        box = Bbox.from_extents(box.x0, box.y0 - MARGIN_IN, box.x1, box.y1 + MARGIN_IN)
+        buffer = io.BytesIO()
+        page.savefig(buffer, format="png", dpi=PNG_DPI, bbox_inches=box)
+    return Image.open(buffer).convert("RGB")
+
+
+def _difference(a: Image.Image, b: Image.Image) -> float:
+    """Mean absolute difference of two pictures, 0..1, over their common part, seen at a
+    quarter of the resolution: anti-aliasing and sub-pixel offsets of thin lines average out
+    there, what the picture shows does not."""
+    w, h = min(a.width, b.width) // 4 * 4, min(a.height, b.height) // 4 * 4
+    pa, pb = (np.asarray(x.crop((0, 0, w, h)).resize((w // 4, h // 4), Image.BOX), float) / 255
+              for x in (a, b))
+    return float(np.abs(pa - pb).mean())
+
+
+def test_each_png_is_its_figure_page_as_agg_draws_it(report_files, small_run_dir):
+    html = report_files[0][1]["report.html"]
+    pngs = _pngs(html)
+    specs = build._contents(load_saved_run(small_run_dir))[-1]
+    assert len(pngs) == len(specs)
+    ids = [spec.id for spec in specs]
+    for figure in ("fig-deployment", "fig-resilience", "fig-transitions"):
+        i = ids.index(figure)
+        agg = _agg_png(specs[i], i + 1)
+        png = pngs[i]
+        # The same crop of the same page at the same resolution (rounding: a pixel).
+        assert abs(png.width - agg.width) <= 1 and abs(png.height - agg.height) <= 1, figure
+        # The same picture: only the anti-aliasing differs (PDFium's, not Agg's). On the UH
+        # run's 12 figures this measured 0.006-0.021, and a neighbouring figure 0.061-0.29.
+        same = _difference(png, agg)
+        assert same < 0.03, (figure, same)
+        other = _difference(pngs[(i + 1) % len(pngs)], agg)
+        assert other > 2 * same, (figure, same, other)
