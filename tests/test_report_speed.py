@@ -105,3 +105,23 @@ def test_each_png_is_its_figure_page_as_agg_draws_it(report_files, small_run_dir
         assert same < 0.03, (figure, same)
         other = _difference(pngs[(i + 1) % len(pngs)], agg)
         assert other > 2 * same, (figure, same, other)
+
+
+def test_the_example_is_the_one_all_its_trials_would_choose(small_run_dir):
+    """The example's search stops at the first trial using every kind of move; the scenario
+    is the one the argmax over all EXAMPLE_TRIALS trials gives."""
+    from mcres import reference
+    from mcres.outputs.report.example import EXAMPLE_TRIALS, example_scenario
+    from mcres.sim.simulator import Simulator, sample_failures
+
+    run = load_saved_run(small_run_dir)
+    model = run.model
+    example = example_scenario(model)
+    simulator = Simulator(model)
+    index = [p.model_dump() for p in simulator.points].index(example.params)
+    masks = sample_failures(simulator, range(EXAMPLE_TRIALS), run.config.run.seed, index=index)
+    outcomes = [reference.recover(model.packing, np.nonzero(m)[0].tolist()) for m in masks]
+    kinds = [len({m.kind for m in o.moves}) for o in outcomes]
+    assert example.trial == int(np.argmax(kinds))
+    assert example.scenario.failed == list(outcomes[example.trial].failed)
+    assert [m.uav for m in example.scenario.moves] == [m.uav for m in outcomes[example.trial].moves]

@@ -8,6 +8,7 @@ import numpy as np
 
 from ... import reference
 from ...config import Base
+from ...sim.accumulator import KINDS
 from ...sim.model import Model
 from ...sim.scenario import Move, Scenario
 from ...sim.simulator import Simulator, sample_failures
@@ -64,13 +65,10 @@ def example_scenario(model: Model) -> Example:
     chosen = None
     for index, role in candidates:
         masks = sample_failures(simulator, range(EXAMPLE_TRIALS), config.run.seed, index=index)
-        outcomes = [reference.recover(model.packing, np.nonzero(m)[0].tolist()) for m in masks]
-        if not any(o.failed for o in outcomes):
-            continue
-        kinds = [len({m.kind for m in o.moves}) for o in outcomes]
-        trial = int(np.argmax(kinds))
-        chosen = (index, role, trial, outcomes[trial])
-        break
+        trial, outcome = _most_kinds(model.packing, masks)
+        if outcome is not None:
+            chosen = (index, role, trial, outcome)
+            break
     if chosen is None:
         params = simulator.points[0].model_dump()
         why = (f"trial 0 of the headline setting ({setting_label(params)}); no setting of this "
@@ -85,6 +83,26 @@ def example_scenario(model: Model) -> Example:
         why = (f"trial {trial} of the sweep setting {setting_label(params)} (the headline "
                f"setting loses no UAV in its trials 0-{EXAMPLE_TRIALS - 1})")
     return Example(_as_scenario(outcome), params, trial, why)
+
+
+def _most_kinds(packing, masks) -> tuple[int, object]:
+    """The first trial whose recovery uses the most kinds of move, and its outcome; (0, None)
+    when no trial loses a UAV.
+
+    The rules run trial by trial and stop at the first trial that uses every kind: no later
+    one can use more, so the choice is the one all the trials would give (the plain-Python
+    rules took about 0.6 s for the 32 trials of UH at k = 19, most of it after that trial).
+    """
+    best, best_kinds, any_failed = None, -1, False
+    for trial, mask in enumerate(masks):
+        outcome = reference.recover(packing, np.nonzero(mask)[0].tolist())
+        any_failed = any_failed or bool(outcome.failed)
+        kinds = len({m.kind for m in outcome.moves})
+        if kinds > best_kinds:
+            best, best_kinds = (trial, outcome), kinds
+        if kinds == len(KINDS):
+            break
+    return best if any_failed else (0, None)
 
 
 def _as_scenario(outcome) -> Scenario:
