@@ -2,7 +2,7 @@
 
 The HTML's PNGs are rasterised from the PDF's figure pages (``outputs/report/raster.py``)
 instead of being drawn a second time with Agg; these tests hold them to the picture Agg
-draws of the same page, and the report to the same bytes from the same run folder. Speed
+draws of the same page, and the run folder's own files to what they were. Speed
 itself is measured by hand and in ``mcres bench``, never here.
 """
 
@@ -36,16 +36,13 @@ def small_run_dir(uh_config, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def report_files(small_run_dir, tmp_path_factory):
-    """The report written twice from copies of one run folder: the files of each."""
-    files = []
-    for name in ("a", "b"):
-        folder = tmp_path_factory.mktemp("report") / name
-        shutil.copytree(small_run_dir, folder)
-        before = {p.name: p.read_bytes() for p in folder.iterdir()}
-        write_report(folder)
-        after = {p.name: p.read_bytes() for p in folder.iterdir()}
-        files.append((before, after))
-    return files
+    """The run folder's files before and after its report is written (into a copy). That the
+    same folder gives the same bytes is test_report.py's rerun test."""
+    folder = tmp_path_factory.mktemp("report") / "uh"
+    shutil.copytree(small_run_dir, folder)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    write_report(folder)
+    return before, {p.name: p.read_bytes() for p in folder.iterdir()}
 
 
 def _pngs(html: bytes) -> list[Image.Image]:
@@ -53,15 +50,14 @@ def _pngs(html: bytes) -> list[Image.Image]:
     return [Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB") for data in found]
 
 
-def test_the_report_is_a_function_of_the_run_folder(report_files):
-    (before, a), (_, b) = report_files
-    assert a == b  # same run folder, same bytes
-    assert sorted(set(a) - set(before)) == ["report.html", "report.pdf"]  # no partial file
+def test_the_report_leaves_the_run_as_it_was(report_files):
+    before, after = report_files
+    assert sorted(set(after) - set(before)) == ["report.html", "report.pdf"]  # no partial file
     # The run's own files are left byte for byte as they were.
     for name in ("summary.json", "accumulators.npz", "config.yaml"):
-        assert a[name] == before[name], name
+        assert after[name] == before[name], name
     for figure in ("fig-deployment-paths", "fig-transitions", "fig-transition-detail"):
-        assert f'id="{figure}"'.encode() in a["report.html"], figure
+        assert f'id="{figure}"'.encode() in after["report.html"], figure
 
 
 def _agg_png(spec, number: int) -> Image.Image:
@@ -88,7 +84,7 @@ def _difference(a: Image.Image, b: Image.Image) -> float:
 
 
 def test_each_png_is_its_figure_page_as_agg_draws_it(report_files, small_run_dir):
-    html = report_files[0][1]["report.html"]
+    html = report_files[1]["report.html"]
     pngs = _pngs(html)
     specs = build._contents(load_saved_run(small_run_dir))[-1]
     assert len(pngs) == len(specs)
