@@ -6,8 +6,8 @@ import textwrap
 
 import numpy as np
 from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure, SubFigure
-from matplotlib.table import Table as MplTable
 
 from .. import figures
 from .captions import FigureSpec
@@ -147,26 +147,38 @@ class _TextPages:
         self.y += 0.15
 
     def _draw_table(self, header, header_lines, rows, widths, size, numeric) -> None:
+        # Drawn as one collection of cell rectangles and one Text per cell, in the row-major
+        # order a matplotlib Table draws its cells (so pdftotext reads the same text): the
+        # Table artist drew a Rectangle per cell and measured every cell's text before
+        # placing it, a third of the text pages' drawing time.
         header_h = 0.35 + 0.65 * header_lines  # in body rows
         height = (len(rows) + header_h) * ROW_H
         usable = PAGE[0] - 2 * MARGIN
         ax = self.fig.add_axes([MARGIN / PAGE[0], 1 - (self.y + height) / PAGE[1],
                                 usable / PAGE[0], height / PAGE[1]])
         ax.axis("off")
-        grid = MplTable(ax, bbox=[0, 0, 1, 1])  # cell sizes are relative within the bbox
-        total = sum(widths)
+        total_h = len(rows) + header_h
+        lefts = np.concatenate([[0.0], np.cumsum(widths)[:-1]]) / sum(widths)
+        cols = np.asarray(widths) / sum(widths)
+        boxes, faces = [], []
         for r, row in enumerate([header, *rows]):
+            top = 1.0 if r == 0 else 1.0 - (header_h + r - 1) / total_h
+            h = (header_h if r == 0 else 1.0) / total_h
             for c, text in enumerate(row):
-                cell = grid.add_cell(r, c, width=widths[c] / total,
-                                     height=header_h if r == 0 else 1,
-                                     text=text, loc="right" if numeric[c] else "left",
-                                     edgecolor="0.8", facecolor="#E8EDF3" if r == 0 else "white")
-                cell.set_linewidth(0.5)
-                # PAD is a fraction of the cell's width; keep the padding 0.05 inch in every column.
-                cell.PAD = 0.05 / (usable * widths[c] / total)
-                if r == 0:
-                    cell.get_text().set_fontweight("bold")
-        grid.auto_set_font_size(False)
-        grid.set_fontsize(size)
-        ax.add_table(grid)
+                x0, w = lefts[c], cols[c]
+                boxes.append([(x0, top - h), (x0 + w, top - h), (x0 + w, top), (x0, top)])
+                faces.append("#E8EDF3" if r == 0 else "white")
+        ax.add_collection(PolyCollection(boxes, facecolors=faces, edgecolors="0.8",
+                                         linewidths=0.5, transform=ax.transAxes,
+                                         clip_on=False))
+        for r, row in enumerate([header, *rows]):
+            top = 1.0 if r == 0 else 1.0 - (header_h + r - 1) / total_h
+            h = (header_h if r == 0 else 1.0) / total_h
+            for c, text in enumerate(row):
+                # The padding is 0.05 inch in every column, as the Table's cells had it.
+                pad = 0.05 / usable
+                x = lefts[c] + (cols[c] - pad if numeric[c] else pad)
+                ax.text(x, top - h / 2, text, transform=ax.transAxes, clip_on=False,
+                        ha="right" if numeric[c] else "left", va="center", fontsize=size,
+                        fontweight="bold" if r == 0 else "normal")
         self.y += height + 0.08
