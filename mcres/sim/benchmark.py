@@ -199,9 +199,9 @@ def main_job_seconds(config_path: Path, trials: int) -> dict:
     cold (an empty cache folder) and warm (the cache the first run left). Wall seconds, peak
     memory and the run's own ``timings_s`` for each, and what those phases leave out of the
     wall time (``outside_phases_s``: the interpreter's start before the run's clock, and the
-    exit). ``largest_process_rss_mb`` is the peak of the biggest process of the run, the
-    report's child included (``wait4``: the run process and the children it waited for),
-    where ``peak_rss_mb`` is the run process's own."""
+    exit). ``largest_process_rss_mb`` is the peak of the biggest process of the run (``wait4``:
+    the run process and any children it waited for), where ``peak_rss_mb`` is the run
+    process's own."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="mcres-bench-") as folder:
         env = {**os.environ, "MCRES_CACHE_DIR": str(Path(folder) / "cache")}
