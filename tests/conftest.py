@@ -13,17 +13,36 @@ from mcres.sim.model import Model
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
+#: JAX's persistent compilation cache takes a file lock around each entry only when it has a
+#: size limit; the test session's xdist workers (and their subprocesses) share one cache, so
+#: give it a limit no run reaches, and no reader sees an entry half written.
+CACHE_LIMIT = 1 << 40
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _cache_folder(tmp_path_factory):
     """The command line's cache (compiled programs, arrival tables) in a folder of the test
-    session, never the user's; subprocesses inherit it."""
-    saved = os.environ.get("MCRES_CACHE_DIR")
-    os.environ["MCRES_CACHE_DIR"] = str(tmp_path_factory.mktemp("mcres-cache"))
-    yield
-    if saved is None:
-        os.environ.pop("MCRES_CACHE_DIR")
+    session, never the user's; subprocesses inherit it. Under xdist every worker of the
+    session uses the same folder (as the subprocesses of one serial session do), so a program
+    one worker compiled the other reads; this process keeps its programs there too."""
+    from mcres.util.cache import enable_compilation_cache
+
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        folder = tmp_path_factory.getbasetemp().parent / "mcres-cache"  # the session's
+        folder.mkdir(exist_ok=True)
     else:
-        os.environ["MCRES_CACHE_DIR"] = saved
+        folder = tmp_path_factory.mktemp("mcres-cache")
+    saved = {k: os.environ.get(k) for k in ("MCRES_CACHE_DIR", "JAX_COMPILATION_CACHE_MAX_SIZE")}
+    os.environ["MCRES_CACHE_DIR"] = str(folder)
+    os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(CACHE_LIMIT)
+    jax.config.update("jax_compilation_cache_max_size", CACHE_LIMIT)
+    enable_compilation_cache(folder)
+    yield
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key)
+        else:
+            os.environ[key] = value
 
 
 @pytest.fixture(scope="session")

@@ -64,7 +64,9 @@ def test_a_rerun_compiles_nothing_and_no_cache_writes_nothing(uh_config, tmp_pat
     path = tmp_path / "small.yaml"
     path.write_text(yaml.safe_dump(config))
     cache = tmp_path / "cache"
+    # The user's setting: the test session's cache size limit (conftest) left out.
     env = {**os.environ, "MCRES_CACHE_DIR": str(cache)}
+    env.pop("JAX_COMPILATION_CACHE_MAX_SIZE", None)
 
     def run(*flags):
         subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(path), "--trials", "256",

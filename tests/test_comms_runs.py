@@ -128,13 +128,15 @@ def test_gate_judges_undetected_rate(tmp_path):
 
 
 def test_summary_json_has_the_comms_block(tmp_path):
-    """`mcres run` of uh_radio.yaml's layout (two of its ranges, to keep the test short): the
-    comms block per sweep point and the report's table and range figure."""
+    """`mcres run` of uh_radio.yaml's layout (two of its ranges and a coarse phase grid, to keep
+    the test short): the comms block per sweep point and the report's table and range
+    figure."""
     from test_comms import CONFIGS
 
     config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
     assert config["sweep"]["param"] == "comms.range_m"
     config["sweep"]["values"] = [100, 1200]
+    config["transitions"] = {"phase_grid": 72}  # a coarse grid: cheaper arrival rows, same code
     path = tmp_path / "radio.yaml"
     path.write_text(yaml.safe_dump(config))
     out = tmp_path / "run"

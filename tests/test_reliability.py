@@ -25,12 +25,15 @@ CACHE = {"JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
          "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
 
 
-ENV = dict(os.environ)
+ENV: dict = {}
 
 
 @pytest.fixture(scope="module", autouse=True)
 def compile_cache(tmp_path_factory):
-    ENV.update(CACHE, JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")))
+    # The environment as the session set it (conftest: its cache folder, never the user's),
+    # not as it was when this module was imported.
+    ENV.update(os.environ, **CACHE,
+               JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")))
 
 
 def start(tmp_path, *extra):
