@@ -38,10 +38,8 @@ def print_result(result: dict, paths: list) -> None:
             parts = ", ".join(f"{k.replace('_', ' ')} {v:.1f} s"
                               for k, v in line[f"main_job_{run}_timings_s"].items())
             outside = line.get(f"main_job_{run}_outside_phases_s")
-            largest = line.get(f"main_job_{run}_largest_process_rss_mb")
             print(f"main job, {run} cache: {line[f'main_job_{run}_s']:.1f} s wall, peak "
                   f"{line[f'main_job_{run}_peak_rss_mb']:,.0f} MB"
-                  + (f" (largest process {largest:,.0f} MB)" if largest is not None else "")
                   + f" ({parts}" + (f", outside them {outside:.1f} s" if outside is not None
                                     else "") + ")")
     for path in paths:

@@ -47,7 +47,7 @@ def cmd_run(args) -> int:
         print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
               file=sys.stderr)
         return 130
-    preload.join()  # before the report may fork
+    preload.join()  # its imports finished before the folder is written and the process leaves
     if not writer:
         return 0
     result.provenance["timings_s"] = {"startup": round(started - _STARTED, 3),

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import resource
 import time
 from pathlib import Path
 
 from ..sim.simulate import RunResult
 from ..util.files import staged_folder
+from ..util.memory import peak_rss_mb
 from .folder import write_folder, write_summary
 
 
@@ -26,8 +26,6 @@ def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
             write_report(staging)
             timings = result.provenance.setdefault("timings_s", {})
             timings["report"] = round(time.perf_counter() - start, 3)
-            # Linux gives the peak in KiB.
-            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-            result.provenance["peak_rss_mb"] = round(peak, 1)
+            result.provenance["peak_rss_mb"] = round(peak_rss_mb(), 1)
             write_summary(result, staging)  # now with the report's time and the peak memory
     return out_dir

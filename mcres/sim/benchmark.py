@@ -2,7 +2,7 @@
 
 Timings are medians of repeated runs after a warm-up pass that compiles and builds the
 arrival rows its trials need; with transit times, the repeats alternate with the same trials
-run without them. Memory is the process's peak resident set size so far (``ru_maxrss``), so a
+run without them. Memory is the process's peak resident set size so far (:func:`mcres.util.memory.peak_rss_mb`), so a
 flat column means the trial count does not grow memory.
 """
 
@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -28,12 +27,9 @@ from .. import reference
 from ..config import Config
 from ..geometry.dubins import path_length
 from ..util.files import write_text
+from ..util.memory import peak_rss_mb
 from .model import Model
 from .simulator import Simulator, sample_failures
-
-
-def _peak_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
 
 
 def _seconds(fn) -> float:
@@ -120,7 +116,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         rows.append({"leaves": model.packing.n_leaves, "trials": count, "seconds": round(seconds, 3),
                      "trials_per_s": round(count / seconds, 1),
                      "leaf_trials_per_s": round(count * model.packing.n_leaves / seconds),
-                     "peak_rss_mb": round(_peak_mb(), 1)})
+                     "peak_rss_mb": round(peak_rss_mb(), 1)})
     line = {
         "engine_trials_per_s": round(engine, 1),
         "reference_trials_per_s": float(f"{ref:.4g}") if ref else None,
@@ -134,7 +130,7 @@ def bench(config: Config, trials: int, repeats: int = 3, chunk_size: int | None 
         "repeats": repeats,
         "chunk_size": simulator.chunk_size,
         "leaf_trials_per_s": round(engine * model.packing.n_leaves),
-        "peak_rss_mb": round(_peak_mb(), 1),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
         "backend": jax.default_backend(),
         "devices": len(devices) if devices else 1,
         "cpus": os.cpu_count(),
@@ -199,9 +195,8 @@ def main_job_seconds(config_path: Path, trials: int) -> dict:
     cold (an empty cache folder) and warm (the cache the first run left). Wall seconds, peak
     memory and the run's own ``timings_s`` for each, and what those phases leave out of the
     wall time (``outside_phases_s``: the interpreter's start before the run's clock, and the
-    exit). ``largest_process_rss_mb`` is the peak of the biggest process of the run (``wait4``:
-    the run process and any children it waited for), where ``peak_rss_mb`` is the run
-    process's own."""
+    exit). ``peak_rss_mb`` is the run process's own peak (``VmHWM``: not this bench
+    process's, which Linux's ``ru_maxrss`` would pass on to it through ``execve``)."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="mcres-bench-") as folder:
         env = {**os.environ, "MCRES_CACHE_DIR": str(Path(folder) / "cache")}
@@ -210,16 +205,11 @@ def main_job_seconds(config_path: Path, trials: int) -> dict:
             command = [sys.executable, "-m", "mcres.cli", "run", str(config_path),
                        "--trials", str(trials), "--quiet", "--out", str(run_dir)]
             t0 = time.perf_counter()
-            child = subprocess.Popen(command, env=env)
-            _, status, usage = os.wait4(child.pid, 0)
+            subprocess.run(command, env=env, check=True)
             wall = time.perf_counter() - t0
-            child.returncode = os.waitstatus_to_exitcode(status)
-            if child.returncode:
-                raise subprocess.CalledProcessError(child.returncode, command)
             provenance = json.loads((run_dir / "summary.json").read_text())["provenance"]
             out[f"main_job_{name}_s"] = round(wall, 2)
             out[f"main_job_{name}_peak_rss_mb"] = provenance["peak_rss_mb"]
-            out[f"main_job_{name}_largest_process_rss_mb"] = round(usage.ru_maxrss / 1024, 1)
             out[f"main_job_{name}_timings_s"] = provenance["timings_s"]
             out[f"main_job_{name}_outside_phases_s"] = round(
                 wall - sum(provenance["timings_s"].values()), 2)
