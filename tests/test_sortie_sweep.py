@@ -62,6 +62,20 @@ def test_each_sweep_point_is_the_sorties_of_its_own_mtbf(tmp_path):
     assert "fig-mission-sweep" in html
 
 
+def test_the_console_gives_one_sortie_line_per_sweep_point(tmp_path, capsys):
+    config = tmp_path / "sweep.yaml"
+    config.write_text(SWEEP)
+    out = tmp_path / "out"
+    assert main(["run", str(config), "--out", str(out), "--no-report", "--no-cache"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    m = json.loads((out / "summary.json").read_text())["mission"]
+    for p in m["sweep"]["points"]:
+        value, loss = p["mtbf_s"], p["loss_time"]
+        line = next(t for t in lines if t.startswith(f"  mission.mtbf_s = {value:g}:"))
+        assert f"kept to the end {1 - loss['lost_fraction']:.4f}" in line
+        assert f"loss time p05 {loss['p05']:g} s" in line
+
+
 def test_check_judges_sortie_metrics_at_each_point(tmp_path, capsys):
     config = tmp_path / "gate.yaml"
     config.write_text(SWEEP + """expect:

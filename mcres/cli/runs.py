@@ -57,14 +57,8 @@ def cmd_run(args) -> int:
         checkpoint.unlink(missing_ok=True)  # the run is complete: nothing to resume
     if not args.quiet:
         _print_table(result)
-        mission = result.mission
-        if mission is not None:
-            loss = mission["loss_time"]
-            print(f"\nsorties: {mission['trials']:,} of {mission['duration_s']:g} s, "
-                  f"{mission['failures_mean']:.1f} failures each; full coverage kept to the "
-                  f"end in {1 - loss['lost_fraction']:.4f}; loss time p05 {loss['p05']:g} s; "
-                  f"coverage {mission['coverage_mean']['mean']:.4f}, QoC "
-                  f"{mission['qoc_mean']['mean']:.4f} (time averages)")
+        if result.mission is not None:
+            _print_sorties(result.mission)
         comms = result.comms
         if comms is not None:  # SPEC 9: the headline over radio links, one line per point
             print(f"\nover radio links (paper's bound sqrt(2) r_L = {comms['paper_bound_m']:.1f} m):")
@@ -79,6 +73,26 @@ def cmd_run(args) -> int:
         print("time: " + ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds
                                    in result.provenance["timings_s"].items()))
     return 0
+
+
+def _print_sorties(mission: dict) -> None:
+    """The sorties' line, then one per point of a ``mission.*`` sweep (SPEC 8): the table
+    above is the t = 0 batch's, which such a sweep leaves the same at every point."""
+    loss = mission["loss_time"]
+    print(f"\nsorties: {mission['trials']:,} of {mission['duration_s']:g} s, "
+          f"{mission['failures_mean']:.1f} failures each; full coverage kept to the "
+          f"end in {1 - loss['lost_fraction']:.4f}; loss time p05 {loss['p05']:g} s; "
+          f"coverage {mission['coverage_mean']['mean']:.4f}, QoC "
+          f"{mission['qoc_mean']['mean']:.4f} (time averages)")
+    sweep = mission.get("sweep")
+    for point in sweep["points"] if sweep else []:
+        loss = point["loss_time"]
+        where = ", ".join(f"{name} = {value:g}" for name, value in point["values"].items())
+        print(f"  {where}: "
+              f"{point['failures_mean']:.1f} failures, kept to the end "
+              f"{1 - loss['lost_fraction']:.4f}, loss time p05 {loss['p05']:g} s, "
+              f"coverage {point['coverage_mean']['mean']:.4f}, "
+              f"QoC {point['qoc_mean']['mean']:.4f}")
 
 
 def _print_table(result) -> None:
