@@ -59,7 +59,8 @@ def test_each_sweep_point_is_the_sorties_of_its_own_mtbf(tmp_path):
         low, high = p["loss_time"]["p05_ci"]
         assert low <= p["loss_time"]["p05"] <= high
     html = (out / "report.html").read_text()
-    assert "fig-mission-sweep" in html
+    # The sweep's figure leads the report: it is what such a run asks.
+    assert html.index('id="fig-mission-sweep"') < html.index('id="fig-survival"')
 
 
 def test_the_console_gives_one_sortie_line_per_sweep_point(tmp_path, capsys):
@@ -69,6 +70,8 @@ def test_the_console_gives_one_sortie_line_per_sweep_point(tmp_path, capsys):
     assert main(["run", str(config), "--out", str(out), "--no-report", "--no-cache"]) == 0
     lines = capsys.readouterr().out.splitlines()
     m = json.loads((out / "summary.json").read_text())["mission"]
+    headline = next(t for t in lines if t.startswith("sorties:"))
+    assert m["transits"] == "instantaneous" and headline.endswith("; transits instantaneous")
     for p in m["sweep"]["points"]:
         value, loss = p["mtbf_s"], p["loss_time"]
         line = next(t for t in lines if t.startswith(f"  mission.mtbf_s = {value:g}:"))

@@ -77,13 +77,15 @@ def cmd_run(args) -> int:
 
 def _print_sorties(mission: dict) -> None:
     """The sorties' line, then one per point of a ``mission.*`` sweep (SPEC 8): the table
-    above is the t = 0 batch's, which such a sweep leaves the same at every point."""
+    above is the t = 0 batch's, which such a sweep leaves the same at every point. The line
+    says whether movers flew: sorties over radio links take transits as instantaneous even
+    with ``transitions.enabled``."""
     loss = mission["loss_time"]
     print(f"\nsorties: {mission['trials']:,} of {mission['duration_s']:g} s, "
           f"{mission['failures_mean']:.1f} failures each; full coverage kept to the "
           f"end in {1 - loss['lost_fraction']:.4f}; loss time p05 {loss['p05']:g} s; "
           f"coverage {mission['coverage_mean']['mean']:.4f}, QoC "
-          f"{mission['qoc_mean']['mean']:.4f} (time averages)")
+          f"{mission['qoc_mean']['mean']:.4f} (time averages); transits {mission['transits']}")
     sweep = mission.get("sweep")
     for point in sweep["points"] if sweep else []:
         loss = point["loss_time"]

@@ -104,10 +104,13 @@ def _contents(full) -> tuple:
         specs += comms_specs(comms)
     summary = verdict(run, transit)
     mission = run.summary.get("mission")
-    if mission:  # sorties (SPEC 8) lead; the plain batch at t = 0 follows
+    if mission:  # sorties (SPEC 8) lead, a sweep over mission.* first (it is the answer
+        # such a run asks for); the plain batch at t = 0 follows
         from .mission import mission_table, mission_verdict, secondary
         front.insert(0, mission_table(mission))
-        lead = [spec for spec in specs if spec.id in ("fig-survival", "fig-coverage-time")]
+        order = ("fig-mission-sweep", "fig-survival", "fig-coverage-time")
+        lead = sorted((spec for spec in specs if spec.id in order),
+                      key=lambda spec: order.index(spec.id))
         specs = lead + [spec for spec in specs if spec not in lead]
         summary = mission_verdict(mission) + " " + secondary(summary)
     return run, summary, front, headline, back, specs
