@@ -126,3 +126,21 @@ def test_sortie_metric_at_a_point_past_its_duration_is_refused(tmp_path, capsys)
                       "at: 1800}\n")
     assert main(["check", str(config), "--no-cache"]) == 2
     assert "mission.duration_s = 1800" in capsys.readouterr().err
+
+
+def test_check_runs_each_points_sorties_once(tmp_path, capsys, monkeypatch):
+    from mcres.outputs import gate
+
+    calls = []
+    real = gate.run_mission
+    monkeypatch.setattr(gate, "run_mission", lambda *a, **k: calls.append(1) or real(*a, **k))
+    config = tmp_path / "gate.yaml"
+    config.write_text(SWEEP + """expect:
+  - {metric: mission_coverage_mean, op: ">=", value: 0.0, at: 600}
+  - {metric: loss_time_p05, op: ">=", value: 0.0, at: 600}
+  - {metric: mission_coverage_mean, op: ">=", value: 0.0}
+  - {metric: "survival_at:3600", op: ">=", value: 0.0}
+""")
+    assert main(["check", str(config), "--json", "--no-cache"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["verdicts"]) == 4
+    assert len(calls) == 2  # the point at 600 and the headline, one look each

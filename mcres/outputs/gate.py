@@ -308,8 +308,10 @@ def check(config: Config, trials: int | None = None, seed: int | None = None,
             simulator.run_point(local, n, seed, acc=acc)  # continues acc from acc.trials
         # Sorties are keyed by index too: n of them from scratch are the first n of any run.
         headline = where(0)[0].model
+        # Once per point however many sortie metrics name it.
         totals = {i: _sorties(config, where, i, n, seed, at, cache)
-                  for i, (metric, _) in zip(index, metrics) if metric in MISSION_BOUNDS}
+                  for i in sorted({i for i, (metric, _) in zip(index, metrics)
+                                   if metric in MISSION_BOUNDS})}
         radio_timed = any(metric.startswith("radio_recovery") for metric, _ in metrics)
         radio = (run_comms(headline, n, seed, times=radio_timed)
                  if any(metric in COMMS_METRICS for metric, _ in metrics) else None)
