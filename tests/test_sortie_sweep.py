@@ -144,3 +144,20 @@ def test_check_runs_each_points_sorties_once(tmp_path, capsys, monkeypatch):
     assert main(["check", str(config), "--json", "--no-cache"]) == 0
     assert len(json.loads(capsys.readouterr().out)["verdicts"]) == 4
     assert len(calls) == 2  # the point at 600 and the headline, one look each
+
+
+def test_the_headline_repeated_as_a_sweep_value_runs_once(tmp_path, monkeypatch):
+    from mcres.sim import mission
+
+    calls = []
+    real = mission.run_mission
+    monkeypatch.setattr(mission, "run_mission",
+                        lambda *a, **k: calls.append(k["config"].mission.mtbf_s) or real(*a, **k))
+    config = tmp_path / "sweep.yaml"
+    config.write_text(SWEEP)  # the headline's 1,200 s is the sweep's third value
+    out = tmp_path / "out"
+    assert main(["run", str(config), "--out", str(out), "--quiet", "--no-report",
+                 "--no-cache"]) == 0
+    assert sorted(calls) == [600, 1200, 2400]
+    m = json.loads((out / "summary.json").read_text())["mission"]
+    assert _same(m["sweep"]["points"][2], m)

@@ -305,13 +305,17 @@ def design_missions(config, plan, cache=None) -> dict:
     the MTBF are traced arguments and the time grid has GRID_POINTS times whatever the
     duration, so no shape changes between them.
     """
-    blocks = []
+    blocks, done = [], {}
     for d in plan.points:
-        tables = d.model.tables
-        block = mission_summary(d.config, run_mission(d.model, cache=cache, config=d.config),
-                                tables.total_weight,
-                                tables.total_weight * 2 ** (tables.levels - 1))
-        blocks.append(block)
+        # The headline repeated as a sweep value (uh_sortie_mtbf.yaml's 4,000 s) runs once:
+        # the same model and settings give the same sorties.
+        key = (id(d.model), d.config.model_dump_json(exclude={"name", "sweep", "expect"}))
+        if key not in done:
+            tables = d.model.tables
+            done[key] = mission_summary(
+                d.config, run_mission(d.model, cache=cache, config=d.config),
+                tables.total_weight, tables.total_weight * 2 ** (tables.levels - 1))
+        blocks.append(done[key])
     axes = ", ".join(a.param for a in config.sweep_axes)
     points = [{"values": dict(d.values), **b} for d, b in zip(plan.points[1:], blocks[1:])]
     return {**blocks[0], "sweep": {"param": axes, "points": points}}
