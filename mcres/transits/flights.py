@@ -18,6 +18,7 @@ from ..engine.failures import failure_phase_index
 from ..geometry.airplane import CASES, airplane_path
 from ..geometry.dubins import WORDS
 from ..util.arrays import pad_rows
+from ..util.saved_arrays import saved_arrays
 from .motion import Motion, arrivals, break_off
 
 
@@ -65,7 +66,9 @@ def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np
         return Flights(failure_phase, {}, [], 0.0, 0.0)
     local = starts.copy()
     local[:, :2] -= origin_offset
-    T, length, join = arrivals(motion, local, ends_centre - origin_offset, levels)
+    found = saved_arrays("arrivals", _arrivals, motion, local, ends_centre - origin_offset,
+                         np.asarray(levels))
+    T, length, join = found["T"], found["length"], found["join"]
     N = motion.phase_grid
     phases, pick = {}, np.zeros(len(uavs), np.int64)
     for level in np.unique(levels):
@@ -82,30 +85,48 @@ def _fly(motion: Motion, starts: np.ndarray, ends_centre: np.ndarray, levels: np
                         np.mod(theta + np.pi / 2, 2 * np.pi)], axis=1)
     local_join = join_in.copy()
     local_join[:, :2] -= origin_offset
-    # Batches of one size: one program for a scenario's movers and the deployment alike (a
-    # size per call traced and loaded the big path program twice per report).
-    word, case = [], []
-    for lo in range(0, len(uavs), PATH_ROWS):
-        hi = min(len(uavs), lo + PATH_ROWS)
-        path = _airplane_path(jnp.asarray(pad_rows(local[lo:hi], PATH_ROWS), jnp.float32),
-                              jnp.asarray(pad_rows(local_join[lo:hi], PATH_ROWS), jnp.float32),
-                              motion.turn_radius, motion.climb)
-        word.append(np.asarray(path.word)[: hi - lo])
-        case.append(np.asarray(path.case)[: hi - lo])
-    word, case = np.concatenate(word), np.concatenate(case)
+    words = saved_arrays("airplane_words", _words, motion, local, local_join)
+    word, case = words["word"], words["case"]
     flights = [Flight(int(u), int(levels[b]), float(t[b]), float(motion.speed * t[b]), float(d[b]),
                       tuple(float(v) for v in starts[b]), tuple(float(v) for v in join_in[b]),
                       WORDS[int(word[b])], CASES[int(case[b])]) for b, u in enumerate(uavs)]
     return Flights(failure_phase, phases, flights, float(t.max()), float(motion.speed * t.sum()))
 
 
+def _arrivals(motion: Motion, start, centres, levels) -> dict:
+    """:func:`mcres.transits.motion.arrivals`, as a dict of arrays (:func:`saved_arrays`)."""
+    T, length, join = arrivals(motion, start, centres, levels)
+    return {"T": T, "length": length, "join": join}
+
+
+def _words(motion: Motion, start, join_in) -> dict:
+    """The Dubins word and altitude case of the shortest airplane path from each ``start``
+    pose to its ``join_in`` pose (B, 4 each, one local frame)."""
+    # Batches of one size: one program for a scenario's movers and the deployment alike (a
+    # size per call traced and loaded the big path program twice per report).
+    word, case = [], []
+    for lo in range(0, len(start), PATH_ROWS):
+        hi = min(len(start), lo + PATH_ROWS)
+        path = _airplane_path(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
+                              jnp.asarray(pad_rows(join_in[lo:hi], PATH_ROWS), jnp.float32),
+                              motion.turn_radius, motion.climb)
+        word.append(np.asarray(path.word)[: hi - lo])
+        case.append(np.asarray(path.case)[: hi - lo])
+    word, case = np.concatenate(word), np.concatenate(case)
+    return {"word": word, "case": case}
+
+
 def trial_phase(motion: Motion, seed: int, trial: int) -> float:
     """Level 1's phase at the failures of Monte-Carlo trial ``trial`` (as the engine draws it)."""
     if motion.failure_phase is not None:
         return motion.failure_phase
-    key = jax.random.fold_in(jax.random.key(seed), trial)
-    index = int(failure_phase_index(key, motion.phase_grid))
+    index = int(saved_arrays("trial_phase", _phase_index, seed, trial, motion.phase_grid)["index"])
     return 2 * math.pi * index / motion.phase_grid
+
+
+def _phase_index(seed: int, trial: int, phase_grid: int) -> dict:
+    key = jax.random.fold_in(jax.random.key(seed), trial)
+    return {"index": failure_phase_index(key, phase_grid)}
 
 
 def scenario_flights(motion: Motion, packing, level: list, cell: list, phi0: float) -> Flights:

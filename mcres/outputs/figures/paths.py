@@ -22,6 +22,7 @@ from ...geometry.packing import Packing
 from ...transits.flights import Flight, Flights
 from ...transits.motion import Motion
 from ...util.arrays import pad_rows
+from ...util.saved_arrays import saved_arrays
 from .style import _add_circles, _draw_area, _figure, _frame_map, _styled, level_colour
 
 #: Poses sampled along every drawn path, evenly spaced in horizontal distance.
@@ -93,30 +94,38 @@ def flight_paths(motion: Motion, flights: list, samples: int = PATH_SAMPLES) -> 
     origin = q0[:, :2].copy()
     q0[:, :2] -= origin
     q1[:, :2] -= origin
-    parts, poses = [], []
-    for lo in range(0, len(flights), _PATH_BATCH):
-        hi = min(len(flights), lo + _PATH_BATCH)
-        path, pose = jax.device_get(_sample_paths(
-            jnp.asarray(pad_rows(q0[lo:hi], _PATH_BATCH), jnp.float32),
-            jnp.asarray(pad_rows(q1[lo:hi], _PATH_BATCH), jnp.float32),
-            jnp.float32(motion.turn_radius), jnp.float32(motion.climb), n=samples))
-        parts.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[: hi - lo], path))
-        poses.append(np.asarray(pose, float)[: hi - lo])
-    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
-    poses = np.concatenate(poses)
+    sampled = saved_arrays("flight_paths", _sampled, q0, q1, float(motion.turn_radius),
+                           float(motion.climb), samples)
+    poses = sampled["poses"].astype(float)
     poses[..., :2] += origin[:, None, :]
-    climb = cat("dz") > 0
-    radius = cat("radius").astype(float)
-    helix = 2 * np.pi * cat("helix_turns") * radius
-    extra = cat("extra_arc").astype(float)
-    segments = cat("segments").astype(float)
+    climb = sampled["dz"] > 0
+    radius = sampled["radius"].astype(float)
+    helix = 2 * np.pi * sampled["helix_turns"] * radius
+    extra = sampled["extra_arc"].astype(float)
+    segments = sampled["segments"].astype(float)
     zero = np.zeros_like(helix)
     pieces = np.stack([np.where(climb, helix, zero), np.where(climb, extra, zero),
                        *segments.T, np.where(climb, zero, extra), np.where(climb, zero, helix)],
                       axis=1)
-    return FlightPaths(list(flights), poses, pieces, [WORDS[int(w)] for w in cat("word")],
-                       [CASES[int(c)] for c in cat("case")], radius, cat("helix_turns"),
-                       cat("climb_angle").astype(float))
+    return FlightPaths(list(flights), poses, pieces, [WORDS[int(w)] for w in sampled["word"]],
+                       [CASES[int(c)] for c in sampled["case"]], radius, sampled["helix_turns"],
+                       sampled["climb_angle"].astype(float))
+
+
+def _sampled(q0: np.ndarray, q1: np.ndarray, radius: float, climb: float, samples: int) -> dict:
+    """The airplane paths from poses ``q0`` to ``q1`` (F, 4, float32 exact) and ``samples``
+    poses along each, in batches of :data:`_PATH_BATCH`: the path's fields and ``poses``."""
+    parts, poses = [], []
+    for lo in range(0, len(q0), _PATH_BATCH):
+        hi = min(len(q0), lo + _PATH_BATCH)
+        path, pose = jax.device_get(_sample_paths(
+            jnp.asarray(pad_rows(q0[lo:hi], _PATH_BATCH), jnp.float32),
+            jnp.asarray(pad_rows(q1[lo:hi], _PATH_BATCH), jnp.float32),
+            jnp.float32(radius), jnp.float32(climb), n=samples))
+        parts.append({name: np.asarray(a)[: hi - lo] for name, a in path._asdict().items()})
+        poses.append(np.asarray(pose)[: hi - lo])
+    fields = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    return {**fields, "poses": np.concatenate(poses)}
 
 
 def flight_paths_of(motion: Motion, parts: list[list],
