@@ -6,6 +6,7 @@ search as the engine's tables (:func:`mcres.transits.motion.arrivals`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from ..config import Base
 from ..engine.failures import failure_phase_index
-from ..geometry.airplane import CASES, airplane_path
+from ..geometry.airplane import CASES, airplane_path, sample_airplane_path
 from ..geometry.dubins import WORDS
 from ..util.arrays import pad_rows
 from ..util.saved_arrays import saved_arrays
@@ -48,6 +49,21 @@ class Flights:
 
 #: The airplane path of each flight, jitted (eager, its many small ops compile one by one).
 _airplane_path = jax.jit(airplane_path)
+
+
+#: Poses sampled along every drawn path, evenly spaced in horizontal distance.
+PATH_SAMPLES = 400
+
+
+@functools.partial(jax.jit, static_argnames="n")
+def sample_paths(q0, q1, radius, climb, *, n=PATH_SAMPLES):
+    """The airplane paths from poses ``q0`` to ``q1`` (B, 4) and ``n`` poses along each.
+
+    The flights' words and the figures' drawn paths both come from this one program (at one
+    batch size): a cold report compiles it once instead of it and :data:`_airplane_path`
+    (about 1.9 s of compile on a 2-core machine)."""
+    path = airplane_path(q0, q1, radius, climb)
+    return path, sample_airplane_path(q0, path, n)
 
 
 #: Flights per call of :data:`_airplane_path` (the last batch padded).
@@ -103,13 +119,14 @@ def _words(motion: Motion, start, join_in) -> dict:
     """The Dubins word and altitude case of the shortest airplane path from each ``start``
     pose to its ``join_in`` pose (B, 4 each, one local frame)."""
     # Batches of one size: one program for a scenario's movers and the deployment alike (a
-    # size per call traced and loaded the big path program twice per report).
+    # size per call traced and loaded the big path program twice per report), the program
+    # that samples the figures' paths (its poses are not needed here).
     word, case = [], []
     for lo in range(0, len(start), PATH_ROWS):
         hi = min(len(start), lo + PATH_ROWS)
-        path = _airplane_path(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
-                              jnp.asarray(pad_rows(join_in[lo:hi], PATH_ROWS), jnp.float32),
-                              motion.turn_radius, motion.climb)
+        path, _ = sample_paths(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
+                               jnp.asarray(pad_rows(join_in[lo:hi], PATH_ROWS), jnp.float32),
+                               jnp.float32(motion.turn_radius), jnp.float32(motion.climb))
         word.append(np.asarray(path.word)[: hi - lo])
         case.append(np.asarray(path.case)[: hi - lo])
     word, case = np.concatenate(word), np.concatenate(case)

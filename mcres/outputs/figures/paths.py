@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import jax
@@ -16,21 +15,18 @@ from matplotlib.patches import FancyArrowPatch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from ...config import Base
-from ...geometry.airplane import CASES, airplane_path, sample_airplane_path
+from ...geometry.airplane import CASES
 from ...geometry.dubins import WORDS
 from ...geometry.packing import Packing
-from ...transits.flights import Flight, Flights
+from ...transits.flights import PATH_ROWS, PATH_SAMPLES, Flight, Flights, sample_paths
 from ...transits.motion import Motion
 from ...util.arrays import pad_rows
 from ...util.saved_arrays import saved_arrays
 from .style import _add_circles, _draw_area, _figure, _frame_map, _styled, level_colour
 
-#: Poses sampled along every drawn path, evenly spaced in horizontal distance.
-PATH_SAMPLES = 400
-
-
-#: Paths are sampled in batches of this many, so any number of flights uses one program.
-_PATH_BATCH = 64
+#: Paths are sampled in batches of this many, so any number of flights uses one program
+#: (the one the flights' words come from, :func:`mcres.transits.flights.sample_paths`).
+_PATH_BATCH = PATH_ROWS
 
 
 #: The most paths a figure draws; a larger set is drawn as an evenly spaced subset.
@@ -76,12 +72,6 @@ class FlightPaths:
                            self.climb_angle[cut])
 
 
-@functools.partial(jax.jit, static_argnames="n")
-def _sample_paths(q0, q1, radius, climb, *, n):
-    path = airplane_path(q0, q1, radius, climb)
-    return path, sample_airplane_path(q0, path, n)
-
-
 def flight_paths(motion: Motion, flights: list, samples: int = PATH_SAMPLES) -> FlightPaths:
     """The paths of ``flights`` (:class:`mcres.transits.flights.Flight`), sampled for drawing.
 
@@ -118,7 +108,7 @@ def _sampled(q0: np.ndarray, q1: np.ndarray, radius: float, climb: float, sample
     parts, poses = [], []
     for lo in range(0, len(q0), _PATH_BATCH):
         hi = min(len(q0), lo + _PATH_BATCH)
-        path, pose = jax.device_get(_sample_paths(
+        path, pose = jax.device_get(sample_paths(
             jnp.asarray(pad_rows(q0[lo:hi], _PATH_BATCH), jnp.float32),
             jnp.asarray(pad_rows(q1[lo:hi], _PATH_BATCH), jnp.float32),
             jnp.float32(radius), jnp.float32(climb), n=samples))

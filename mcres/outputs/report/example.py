@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import numpy as np
 
 from ... import reference
@@ -14,6 +15,7 @@ from ...sim.scenario import Move, Scenario
 from ...sim.simulator import Simulator, sample_failures
 from ...transits.flights import Flights, default_base, scenario_flights, trial_phase
 from ...transits.motion import Motion
+from ...util.saved_arrays import saved_arrays
 from .. import figures
 from ..figures import FlightPaths, setting_label
 from ..folder import SavedRun
@@ -64,7 +66,7 @@ def example_scenario(model: Model) -> Example:
     candidates = [(0, "headline")] + [(k, "sweep") for k in range(1, len(simulator.points))]
     chosen = None
     for index, role in candidates:
-        masks = sample_failures(simulator, range(EXAMPLE_TRIALS), config.run.seed, index=index)
+        masks = _failed_masks(simulator, index, config.run.seed)
         trial, outcome = _most_kinds(model.packing, masks)
         if outcome is not None:
             chosen = (index, role, trial, outcome)
@@ -83,6 +85,21 @@ def example_scenario(model: Model) -> Example:
         why = (f"trial {trial} of the sweep setting {setting_label(params)} (the headline "
                f"setting loses no UAV in its trials 0-{EXAMPLE_TRIALS - 1})")
     return Example(_as_scenario(outcome), params, trial, why)
+
+
+def _failed_masks(simulator: Simulator, index: int, seed: int) -> np.ndarray:
+    """The failed masks of trials 0..EXAMPLE_TRIALS-1 of sweep point ``index``
+    (:func:`sample_failures`), kept in the cache folder (:mod:`mcres.util.saved_arrays`):
+    ``sample_failures`` jits a new program at every call, traced again in every process.
+    Keyed by the point's failure model, the fleet size and every array the draw reads."""
+    arrays = [np.asarray(x) for x in
+              jax.tree.leaves((simulator.ftables, simulator.params[index]))]
+
+    def draw(*_) -> dict:
+        return {"masks": sample_failures(simulator, range(EXAMPLE_TRIALS), seed, index=index)}
+
+    return saved_arrays("example_failures", draw, repr(simulator.points[index]),
+                        simulator.model.packing.n_leaves, seed, EXAMPLE_TRIALS, *arrays)["masks"]
 
 
 def _most_kinds(packing, masks) -> tuple[int, object]:
