@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
+from concurrent.futures import Future
 from pathlib import Path
 
 from ..bench import print_result
@@ -36,6 +38,7 @@ def cmd_run(args) -> int:
     from ..sim.simulate import simulate
 
     writer = _start_processes(args)
+    prepared = _report_parts(config, preload) if writer and not args.no_report else None
     out = Path(args.out) if args.out else Path("reports") / config.name
     checkpoint = checkpoint_path(out) if args.num_processes is None else None
     started = time.perf_counter()
@@ -52,7 +55,7 @@ def cmd_run(args) -> int:
         return 0
     result.provenance["timings_s"] = {"startup": round(started - _STARTED, 3),
                                       **result.provenance["timings_s"]}
-    write_run(result, out, report=not args.no_report)
+    write_run(result, out, report=not args.no_report, prepared=prepared)
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)  # the run is complete: nothing to resume
     if not args.quiet:
@@ -190,6 +193,26 @@ def _scenario_then(args, model) -> int:
               f"{'success' if event['success'] else 'NOT covered'}, QoC {event['qoc']:.4f}, "
               f"levels {event['levels']}{timed}; moves: {moved or 'none'}")
     return 0
+
+
+def _report_parts(config, after: threading.Thread) -> Future:
+    """The report's config-only parts (:func:`mcres.outputs.report.example.prepare`: its
+    example scenario and flights), computed in a thread while the simulation waits on XLA;
+    the report waits on the future. Started once ``after`` (the preloads) has finished, so the
+    two threads never import the same package at once."""
+    future: Future = Future()
+
+    def work() -> None:
+        after.join()
+        try:
+            from ..outputs.report.example import prepare
+
+            future.set_result(prepare(config))
+        except BaseException as err:  # noqa: BLE001 -- the report computes them itself
+            future.set_exception(err)
+
+    threading.Thread(target=work, name="mcres-report-parts", daemon=True).start()
+    return future
 
 
 def cmd_report(args) -> int:

@@ -47,13 +47,17 @@ class SavedRun:
                         self.points[:1])
 
 
-def load_saved_run(run_dir: Path) -> SavedRun:
+def load_saved_run(run_dir: Path, model: Model | None = None) -> SavedRun:
+    """The run folder's files; ``model``: a Model the caller has built already, used when its
+    config is the folder's (else the folder's config is planned again)."""
     run_dir = Path(run_dir)
     config_path = run_dir / "config.yaml"
     config = parse_config(config_path.read_text(encoding="utf-8"), source=str(config_path))
     summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
     points = load_accumulators(run_dir / "accumulators.npz")
-    return SavedRun(config, Model(config), summary, points)
+    if model is None or model.config != config:
+        model = Model(config)
+    return SavedRun(config, model, summary, points)
 
 
 def write_folder(result: RunResult, folder: Path) -> None:

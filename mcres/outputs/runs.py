@@ -11,10 +11,11 @@ from ..util.memory import peak_rss_mb
 from .folder import write_folder, write_summary
 
 
-def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
+def write_run(result: RunResult, out_dir: Path, report: bool = True, prepared=None) -> Path:
     """Write the run folder (:mod:`mcres.outputs.folder`) and, unless ``report`` is False, its
     report, into a hidden sibling that is swapped in for ``out_dir`` only once complete (an
-    interrupted run never leaves a folder that looks finished); returns ``out_dir``."""
+    interrupted run never leaves a folder that looks finished); returns ``out_dir``.
+    ``prepared``: a future of the report's config-only parts (:func:`write_report`)."""
     out_dir = Path(out_dir)
     with staged_folder(out_dir) as staging:
         write_folder(result, staging)
@@ -23,7 +24,7 @@ def write_run(result: RunResult, out_dir: Path, report: bool = True) -> Path:
             from .report import write_report
 
             start = time.perf_counter()
-            write_report(staging)
+            write_report(staging, prepared=prepared)
             timings = result.provenance.setdefault("timings_s", {})
             timings["report"] = round(time.perf_counter() - start, 3)
             result.provenance["peak_rss_mb"] = round(peak_rss_mb(), 1)

@@ -15,6 +15,7 @@ and renamed into place, so a reader never sees half a report.
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 from importlib import resources
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from ..figures import level_colour, setting_label
 from ..folder import SavedRun, load_saved_run
 from .captions import figure_specs
 from .design import coverage_figure, design_figure, design_table
-from .example import Transits, example_scenario, transits
+from .example import Prepared, Transits, example_scenario, transits
 from .pdf import PDF_METADATA, RC, _figure_page, _TextPages
 from .raster import figure_crop, png_data_uris
 from .tables import (
@@ -80,12 +81,17 @@ def _template() -> jinja2.Template:
     return env.from_string(text)
 
 
-def _contents(full) -> tuple:
+def _contents(full, prepared: Prepared | None = None) -> tuple:
     """The report's parts, in order: the run it describes (the headline of a design sweep),
-    the summary sentence, the tables before and after the headline table, the figures."""
+    the summary sentence, the tables before and after the headline table, the figures.
+    ``prepared``: the config-only parts of ``full``, if computed already."""
     run = full.headline_only() if full.config.design else full  # design points: own table
-    example = example_scenario(run.model)
-    transit = transits(run, example)
+    if prepared is None:
+        example = example_scenario(run.model)
+        transit = transits(run, example)
+    else:
+        example = prepared.example
+        transit = prepared.transits if "recovery_time" in run.headline else None
     front = [parameter_table(run), level_table(run), packing_table(run)]
     headline = headline_table(run)
     back = [scenario_table(example)]
@@ -116,11 +122,28 @@ def _contents(full) -> tuple:
     return run, summary, front, headline, back, specs
 
 
-def write_report(run_dir: Path) -> list[Path]:
+def _prepared(prepared: Future | None) -> Prepared | None:
+    if prepared is None:
+        return None
+    try:
+        return prepared.result()  # waits here, inside the report's time
+    except Exception:  # noqa: BLE001 -- the report's own path computes them again, and
+        return None  # raises the error there, if it is one
+
+
+def write_report(run_dir: Path, prepared: Future | None = None) -> list[Path]:
     """Write ``report.html`` and ``report.pdf`` into ``run_dir`` from its saved files; returns
-    their paths. Same files in, same bytes out."""
+    their paths. Same files in, same bytes out.
+
+    ``prepared``: a future of :func:`~.example.prepare` (``mcres run`` computes it while its
+    simulation runs); used only when it was prepared from the folder's own config, else (or
+    when it failed) those parts are computed here, as without it."""
     run_dir = Path(run_dir)
-    run, summary, front, headline, back, specs = _contents(load_saved_run(run_dir))
+    parts = _prepared(prepared)
+    saved = load_saved_run(run_dir, model=parts.model if parts is not None else None)
+    if parts is not None and saved.model is not parts.model:
+        parts = None  # prepared from another config than the folder's
+    run, summary, front, headline, back, specs = _contents(saved, parts)
     title = f"mcres resilience report: {run.config.name}"
     html_path, pdf_path = run_dir / "report.html", run_dir / "report.pdf"
 

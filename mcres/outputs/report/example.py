@@ -8,7 +8,7 @@ import jax
 import numpy as np
 
 from ... import reference
-from ...config import Base
+from ...config import Base, Config
 from ...sim.accumulator import KINDS
 from ...sim.model import Model
 from ...sim.scenario import Move, Scenario
@@ -141,14 +141,17 @@ def _as_scenario(outcome) -> Scenario:
 def transits(run: SavedRun, example: Example) -> Transits | None:
     """The example's flights (at the failure phase its Monte-Carlo trial drew) and the
     deployment from the base; None when the run has no transitions (disabled, or one level)."""
-    model = run.model
-    if not (model.timed and "recovery_time" in run.headline):
+    if not (run.model.timed and "recovery_time" in run.headline):
         return None
+    return _transits(run.model, run.config.run.seed, example)
+
+
+def _transits(model: Model, seed: int, example: Example) -> Transits:
     motion = model.motion
-    phase = trial_phase(motion, run.config.run.seed, example.trial)
+    phase = trial_phase(motion, seed, example.trial)
     s = example.scenario
     flights = scenario_flights(motion, model.packing, s.level, s.cell, phase)
-    base = default_base(run.config)
+    base = default_base(model.config)
     deployment = None
     if model.packing.n_leaves <= DEPLOYMENT_MAX_UAVS:
         deployment = model.deployment()
@@ -163,3 +166,25 @@ def transits(run: SavedRun, example: Example) -> Transits | None:
     return Transits(motion, example.trial, flights,
                     paths[0] or figures.flight_paths(motion, []), base, deployment, paths[2],
                     detail_path=paths[1], deployment_last_path=paths[3])
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """What the report of a run of ``config`` takes from the config alone: the model, the
+    example scenario and its flights (None without transitions)."""
+
+    config: Config
+    model: Model
+    example: Example
+    transits: Transits | None
+
+
+def prepare(config: Config) -> Prepared:
+    """The report's config-only parts, computed before the run's results exist: ``mcres run``
+    calls it in a thread while the simulation waits on XLA, so the report then starts at
+    its figures. The same function of the config as the report's own path
+    (:func:`example_scenario`, :func:`transits`), so the report's bytes do not change."""
+    model = Model(config)
+    example = example_scenario(model)
+    flights = _transits(model, config.run.seed, example) if model.timed else None
+    return Prepared(config, model, example, flights)

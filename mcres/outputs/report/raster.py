@@ -22,6 +22,12 @@ from matplotlib.figure import Figure, SubFigure
 PNG_DPI = 120
 
 
+#: zlib level of the PNGs: 1 encodes UH's twelve figures about 2.5 times quicker than PIL's
+#: default 6 (0.6 s against 1.6 s on a loaded 2-core machine) for 1 % more bytes (2.47 MB
+#: against 2.44 MB); the pixels are the same.
+PNG_COMPRESSION = 1
+
+
 #: Margin kept around the figure part of a page, inches, so that text touching its edge is
 #: not cut.
 MARGIN_IN = 0.06
@@ -58,7 +64,7 @@ def png_data_uris(pdf_path: Path, crops: list[Crop]) -> list[str]:
             finally:
                 page.close()
             buffer = io.BytesIO()
-            image.save(buffer, format="png")
+            image.save(buffer, format="png", compress_level=PNG_COMPRESSION)
             uris.append("data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii"))
         return uris
     finally:
