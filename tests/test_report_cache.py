@@ -67,6 +67,17 @@ def test_without_a_cache_folder_nothing_is_written(tmp_path, monkeypatch):
     assert len(calls) == 2 and not list(tmp_path.iterdir())
 
 
+def test_the_folder_is_mcres_cache_while_it_compiles_there(tmp_path, monkeypatch):
+    import os
+    from pathlib import Path
+
+    # The session compiles into $MCRES_CACHE_DIR/xla (conftest): its arrays go beside.
+    assert saved.cache_folder() == Path(os.environ["MCRES_CACHE_DIR"]) / "arrays"
+    # Compiling elsewhere (as with --no-cache, or JAX's cache pointed away): no folder.
+    monkeypatch.setenv("MCRES_CACHE_DIR", str(tmp_path))
+    assert saved.cache_folder() is None
+
+
 def test_an_unstable_argument_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(saved, "cache_folder", lambda: tmp_path)
     with pytest.raises(TypeError, match="no stable description"):

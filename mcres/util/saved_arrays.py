@@ -10,9 +10,10 @@ name, the JAX version and the source of every mcres module: a change to the code
 results unreadable rather than wrong, and a rerun reads the very arrays the first run computed,
 so the report's bytes do not depend on whether the cache was warm.
 
-The folder is the one JAX's persistent compilation cache uses in this process
-(:func:`mcres.util.cache.enable_compilation_cache`), so ``MCRES_CACHE_DIR`` and ``--no-cache``
-apply to it as they do to the compiled programs, and no caller has to pass it along.
+The folder is ``arrays/`` in mcres's cache folder, used only while this process keeps its
+compiled programs in that folder (:func:`mcres.util.cache.enable_compilation_cache`), so
+``MCRES_CACHE_DIR`` and ``--no-cache`` apply to it as they do to the compiled programs, and no
+caller has to pass it along.
 """
 
 from __future__ import annotations
@@ -23,16 +24,21 @@ from typing import Callable
 
 import numpy as np
 
+from .cache import cache_dir
 from .files import atomic_write
 from .programs import _source_digest
 
 
 def cache_folder() -> Path | None:
-    """The cache folder this process compiles into, or None when caching is off."""
+    """``arrays/`` in mcres's cache folder while this process compiles into that folder's
+    ``xla/`` (:func:`~mcres.util.cache.enable_compilation_cache`), else None: caching is off
+    (``--no-cache``), or JAX's cache was pointed elsewhere (no folder of mcres's to use)."""
     import jax
 
-    xla = jax.config.jax_compilation_cache_dir
-    return Path(xla).parent / "arrays" if xla else None
+    folder = cache_dir()
+    if jax.config.jax_compilation_cache_dir != str(folder / "xla"):
+        return None
+    return folder / "arrays"
 
 
 def _digest(name: str, args: tuple) -> str:
