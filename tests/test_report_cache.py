@@ -167,9 +167,8 @@ def test_prepared_parts_give_the_same_report(run_dir, plain_report, prepared, tm
 def test_parts_prepared_from_another_config_or_failed_are_not_used(run_dir, plain_report,
                                                                    prepared, tmp_path):
     other = prepare(prepared.config.with_run(seed=7))
-    # Parts that would show another example (or other flights) if they were used.
-    assert ((other.example.scenario, other.transits.example.failure_phase)
-            != (prepared.example.scenario, prepared.transits.example.failure_phase))
+    # Parts that would show another example if they were used.
+    assert other.example.scenario != prepared.example.scenario
     assert _report(run_dir, tmp_path, "other", prepared=_done(other)) == plain_report
     failed = _done(error=RuntimeError("the thread failed"))
     assert _report(run_dir, tmp_path, "failed", prepared=failed) == plain_report
@@ -183,9 +182,7 @@ def test_mcres_run_prepares_the_report_parts_in_a_thread(prepared):
     before = threading.Thread(target=lambda: None)
     before.start()
     parts = _report_parts(prepared.config, before).result(timeout=600)
-    assert parts.config == prepared.config and parts.transits is not None
-    assert parts.example == prepared.example
-    assert parts.transits.deployment == prepared.transits.deployment
+    assert parts.config == prepared.config and parts.example == prepared.example
     failing = _report_parts("not a config", before)
     with pytest.raises(Exception):
         failing.result(timeout=600)

@@ -86,12 +86,8 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
     the summary sentence, the tables before and after the headline table, the figures.
     ``prepared``: the config-only parts of ``full``, if computed already."""
     run = full.headline_only() if full.config.design else full  # design points: own table
-    if prepared is None:
-        example = example_scenario(run.model)
-        transit = transits(run, example)
-    else:
-        example = prepared.example
-        transit = prepared.transits if "recovery_time" in run.headline else None
+    example = example_scenario(run.model) if prepared is None else prepared.example
+    transit = transits(run, example)
     front = [parameter_table(run), level_table(run), packing_table(run)]
     headline = headline_table(run)
     back = [scenario_table(example)]

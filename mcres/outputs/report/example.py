@@ -141,17 +141,14 @@ def _as_scenario(outcome) -> Scenario:
 def transits(run: SavedRun, example: Example) -> Transits | None:
     """The example's flights (at the failure phase its Monte-Carlo trial drew) and the
     deployment from the base; None when the run has no transitions (disabled, or one level)."""
-    if not (run.model.timed and "recovery_time" in run.headline):
+    model = run.model
+    if not (model.timed and "recovery_time" in run.headline):
         return None
-    return _transits(run.model, run.config.run.seed, example)
-
-
-def _transits(model: Model, seed: int, example: Example) -> Transits:
     motion = model.motion
-    phase = trial_phase(motion, seed, example.trial)
+    phase = trial_phase(motion, run.config.run.seed, example.trial)
     s = example.scenario
     flights = scenario_flights(motion, model.packing, s.level, s.cell, phase)
-    base = default_base(model.config)
+    base = default_base(run.config)
     deployment = None
     if model.packing.n_leaves <= DEPLOYMENT_MAX_UAVS:
         deployment = model.deployment()
@@ -170,21 +167,22 @@ def _transits(model: Model, seed: int, example: Example) -> Transits:
 
 @dataclass(frozen=True)
 class Prepared:
-    """What the report of a run of ``config`` takes from the config alone: the model, the
-    example scenario and its flights (None without transitions)."""
+    """What the report of a run of ``config`` takes from the config alone, made before the
+    run's results exist: the model and the example scenario."""
 
     config: Config
     model: Model
     example: Example
-    transits: Transits | None
 
 
 def prepare(config: Config) -> Prepared:
-    """The report's config-only parts, computed before the run's results exist: ``mcres run``
-    calls it in a thread while the simulation waits on XLA, so the report then starts at
-    its figures. The same function of the config as the report's own path
-    (:func:`example_scenario`, :func:`transits`), so the report's bytes do not change."""
+    """The report's config-only parts: ``mcres run`` calls it in a thread while the
+    simulation waits on XLA. The same function of the config as the report's own path
+    (:func:`example_scenario`), so the report's bytes do not change.
+
+    The flights (:func:`transits`) are left to the report: their programs, compiled in a
+    cold run at the same time as the simulation's, made that run's compile phase 2.7 times
+    longer and its peak memory 1.53 GB instead of 1.16 GB (UH, 10,000 trials, shared 2-core
+    machine); warm, they are read from the cache folder in about 0.1 s anyway."""
     model = Model(config)
-    example = example_scenario(model)
-    flights = _transits(model, config.run.seed, example) if model.timed else None
-    return Prepared(config, model, example, flights)
+    return Prepared(config, model, example_scenario(model))
