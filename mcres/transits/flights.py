@@ -56,7 +56,7 @@ PATH_SAMPLES = 400
 
 
 @functools.partial(jax.jit, static_argnames="n")
-def sample_paths(q0, q1, radius, climb, *, n=PATH_SAMPLES):
+def sample_paths(q0, q1, radius, climb, *, n):
     """The airplane paths from poses ``q0`` to ``q1`` (B, 4) and ``n`` poses along each.
 
     The flights' words and the figures' drawn paths both come from this one program (at one
@@ -126,7 +126,8 @@ def _words(motion: Motion, start, join_in) -> dict:
         hi = min(len(start), lo + PATH_ROWS)
         path, _ = sample_paths(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
                                jnp.asarray(pad_rows(join_in[lo:hi], PATH_ROWS), jnp.float32),
-                               jnp.float32(motion.turn_radius), jnp.float32(motion.climb))
+                               jnp.float32(motion.turn_radius), jnp.float32(motion.climb),
+                               n=PATH_SAMPLES)  # as the figures pass it: one trace, not two
         word.append(np.asarray(path.word)[: hi - lo])
         case.append(np.asarray(path.case)[: hi - lo])
     word, case = np.concatenate(word), np.concatenate(case)
