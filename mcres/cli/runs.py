@@ -196,10 +196,11 @@ def _scenario_then(args, model) -> int:
 
 
 def _report_parts(config, after: threading.Thread) -> Future:
-    """The report's config-only parts (:func:`mcres.outputs.report.example.prepare`: its
-    example scenario and flights), computed in a thread while the simulation waits on XLA;
-    the report waits on the future. Started once ``after`` (the preloads) has finished, so the
-    two threads never import the same package at once."""
+    """The report's modules imported and its config-only parts made
+    (:func:`mcres.outputs.report.example.prepare`: the model and the example scenario) in a
+    thread while the simulation waits on XLA; the report waits on the future. Started once
+    ``after`` (the preloads) has finished, so the two threads never import the same package
+    at once."""
     future: Future = Future()
 
     def work() -> None:
