@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import numpy as np
 
 from ... import reference
-from ...config import Base
+from ...config import Base, Config
 from ...sim.accumulator import KINDS
 from ...sim.model import Model
 from ...sim.scenario import Move, Scenario
 from ...sim.simulator import Simulator, sample_failures
 from ...transits.flights import Flights, default_base, scenario_flights, trial_phase
 from ...transits.motion import Motion
+from ...util.saved_arrays import saved_arrays
 from .. import figures
 from ..figures import FlightPaths, setting_label
 from ..folder import SavedRun
@@ -64,7 +66,7 @@ def example_scenario(model: Model) -> Example:
     candidates = [(0, "headline")] + [(k, "sweep") for k in range(1, len(simulator.points))]
     chosen = None
     for index, role in candidates:
-        masks = sample_failures(simulator, range(EXAMPLE_TRIALS), config.run.seed, index=index)
+        masks = _failed_masks(simulator, index, config.run.seed)
         trial, outcome = _most_kinds(model.packing, masks)
         if outcome is not None:
             chosen = (index, role, trial, outcome)
@@ -83,6 +85,21 @@ def example_scenario(model: Model) -> Example:
         why = (f"trial {trial} of the sweep setting {setting_label(params)} (the headline "
                f"setting loses no UAV in its trials 0-{EXAMPLE_TRIALS - 1})")
     return Example(_as_scenario(outcome), params, trial, why)
+
+
+def _failed_masks(simulator: Simulator, index: int, seed: int) -> np.ndarray:
+    """The failed masks of trials 0..EXAMPLE_TRIALS-1 of sweep point ``index``
+    (:func:`sample_failures`), kept in the cache folder (:mod:`mcres.util.saved_arrays`):
+    ``sample_failures`` jits a new program at every call, traced again in every process.
+    Keyed by the point's failure model, the fleet size and every array the draw reads."""
+    arrays = [np.asarray(x) for x in
+              jax.tree.leaves((simulator.ftables, simulator.params[index]))]
+
+    def draw(*_) -> dict:
+        return {"masks": sample_failures(simulator, range(EXAMPLE_TRIALS), seed, index=index)}
+
+    return saved_arrays("example_failures", draw, repr(simulator.points[index]),
+                        simulator.model.packing.n_leaves, seed, EXAMPLE_TRIALS, *arrays)["masks"]
 
 
 def _most_kinds(packing, masks) -> tuple[int, object]:
@@ -146,3 +163,26 @@ def transits(run: SavedRun, example: Example) -> Transits | None:
     return Transits(motion, example.trial, flights,
                     paths[0] or figures.flight_paths(motion, []), base, deployment, paths[2],
                     detail_path=paths[1], deployment_last_path=paths[3])
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """What the report of a run of ``config`` takes from the config alone, made before the
+    run's results exist: the model and the example scenario."""
+
+    config: Config
+    model: Model
+    example: Example
+
+
+def prepare(config: Config) -> Prepared:
+    """The report's config-only parts: ``mcres run`` calls it in a thread while the
+    simulation waits on XLA. The same function of the config as the report's own path
+    (:func:`example_scenario`), so the report's bytes do not change.
+
+    The flights (:func:`transits`) are left to the report: their programs, compiled in a
+    cold run at the same time as the simulation's, made that run's compile phase 2.7 times
+    longer and its peak memory 1.53 GB instead of 1.16 GB (UH, 10,000 trials, shared 2-core
+    machine); warm, they are read from the cache folder in about 0.1 s anyway."""
+    model = Model(config)
+    return Prepared(config, model, example_scenario(model))
