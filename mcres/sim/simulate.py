@@ -24,6 +24,11 @@ from .simulator import Simulator, point_params
 if TYPE_CHECKING:
     import pandas as pd
 
+#: Runs of at least this many trials (all points) start building likely arrival rows before
+#: the first chunk (:meth:`~mcres.transits.classes.ClassTables.prefetch`); a small run meets
+#: too few of them to be worth a core while the program compiles.
+PREFETCH_TRIALS = 50_000
+
 
 @dataclass
 class RunResult:
@@ -106,6 +111,10 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         points = saver.load() or points
     total = config.run.trials * len(points)
     done = sum(p.acc.trials for p in points)
+    if simulator.classes is not None and total - done >= PREFETCH_TRIALS:
+        # Cold: the rows nearly every trial needs, built while the chunk program compiles
+        # (a no-op once rows came from the cache).
+        simulator.classes.prefetch()
     bar = _progress_bar(total, done) if progress else None
     last_save = time.monotonic()
 

@@ -17,6 +17,7 @@ import dataclasses
 import functools
 import hashlib
 import json
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -189,21 +190,27 @@ class ClassTables:
         self.build_seconds = 0.0
         self.load_seconds = 0.0  # reading the cache (see load)
         self._device = {}
-
+        self._prefetch = None
 
     @property
     def count(self) -> int:
         return len(self.codes)
 
-    def _class(self, code: int) -> int:
-        level, _, cx, cy = (int(v) for v in decode(code))
-        at = (level - 2, (cx - 1) // 2, (cy - 1) // 2)
-        if self.lookup[at] < 0:
-            if self.count == len(self.index):
+    def _classes(self, codes: np.ndarray) -> np.ndarray:
+        """The class index of every code (any quarter turn), new classes numbered in the
+        order the codes first name them: array operations, where a Python loop over the UH
+        main job's 320,000 (code, row) pairs took 1.9 s."""
+        level, _, cx, cy = decode(codes)
+        at = np.ravel_multi_index((level - 2, (cx - 1) // 2, (cy - 1) // 2), self.lookup.shape)
+        unseen = self.lookup.flat[at] < 0
+        new, first = np.unique(at[unseen], return_index=True)
+        if len(new):
+            order = np.argsort(first)
+            while self.count + len(new) > len(self.index):
                 self.index = np.concatenate([self.index, np.full_like(self.index, -1)])
-            self.lookup[at] = self.count
-            self.codes.append(code & ~3)
-        return int(self.lookup[at])
+            self.lookup.flat[new[order]] = self.count + np.arange(len(new))
+            self.codes.extend((codes[unseen][first[order]] & ~3).tolist())
+        return self.lookup.flat[at]
 
     def row_of(self, code, row_base):
         """The table row a mover with ``code`` reads in a trial whose phase index is ``row_base``."""
@@ -216,40 +223,90 @@ class ClassTables:
         """Compute the rows that movers ``codes`` (trials x movers, -1 none) need in trials
         with phase indices ``row_base``; returns how many rows were new."""
         t0 = time.perf_counter()
+        self.take_prefetched()
         codes = np.asarray(codes).reshape(len(row_base), -1)
         rows = self.row_of(codes, np.asarray(row_base)[:, None])
         pairs = np.unique((codes.astype(np.int64) << 16 | rows)[codes >= 0])
-        # A dict, not a list: codes of one class with different quarter turns can need the
-        # same row (built twice over before, 15 % of the rows of the UH main job).
-        todo = {}
-        for pair in pairs.tolist():
-            c, row = self._class(pair >> 16), pair & 0xFFFF
-            if self.index[c, row] < 0:
-                todo[c, row] = None
-        if todo:
-            c, row = np.asarray(list(todo)).T
-            level, _, cx, cy = decode(np.asarray(self.codes)[c])
-            offset = np.stack([cx, cy], axis=1) * self.motion.leaf_side / 2
-            start = break_off(self.motion, self.motion.row_phases[row])
-            first = self.rows_built
-            while first + len(todo) > len(self.pool):
-                self.pool = np.concatenate([self.pool, np.zeros_like(self.pool)])
-            slots = first + np.arange(len(todo))
-            # One call per number of turns searched, not per level: the items of a call go in
-            # batches of one fixed size, so each level's own call padded its last batch (on
-            # UH every level searches 4 turns: one call, a third fewer padded rows). An
-            # item's values do not depend on the other items of its batch.
-            turns = np.asarray([self.motion.turns(int(lv)) for lv in level])
-            for n_turns in np.unique(turns):
-                at = turns == n_turns
-                T, _, _ = arrivals(self.motion, start[at], offset[at], level[at],
-                                   turns=int(n_turns))
-                self.pool[slots[at]] = np.concatenate([T, T], axis=1)
-            self.index[c, row] = slots
-            self.rows_built += len(todo)
-            self._device = {}
+        c, row = self._missing(self._classes(pairs >> 16), pairs & 0xFFFF)
+        if len(c):
+            self._store(c, row, self._compute(c, row))
         self.build_seconds += time.perf_counter() - t0
-        return len(todo)
+        return len(c)
+
+    def _missing(self, c: np.ndarray, row: np.ndarray):
+        """The (class, row) pairs not built yet, each once, in the order first named: codes
+        of one class with different quarter turns can need the same row (built twice over
+        before, 15 % of the rows of the UH main job)."""
+        missing = self.index[c, row] < 0
+        _, first = np.unique((c * self.rows + row)[missing], return_index=True)
+        first = np.sort(first)
+        return c[missing][first], row[missing][first]
+
+    def _compute(self, c, row, stop=None) -> np.ndarray:
+        """The arrivals ``(len(c), phase_grid)`` of classes ``c`` at start rows ``row``."""
+        level, _, cx, cy = decode(np.asarray(self.codes, np.int64)[c])
+        offset = np.stack([cx, cy], axis=1) * self.motion.leaf_side / 2
+        start = break_off(self.motion, self.motion.row_phases[row])
+        # One call per number of turns searched, not per level: the items of a call go in
+        # batches of one fixed size, so each level's own call padded its last batch (on UH
+        # every level searches 4 turns: one call, a third fewer padded rows). An item's
+        # values do not depend on the other items of its batch.
+        turns = np.asarray([self.motion.turns(lv) for lv in range(max(level.max(), 2) + 1)]
+                           if len(level) else [0])[level]
+        T = np.zeros((len(c), self.motion.phase_grid), np.float32)
+        for n_turns in np.unique(turns):
+            at = np.flatnonzero(turns == n_turns)
+            T[at] = arrivals(self.motion, start[at], offset[at], level[at], turns=int(n_turns),
+                             stop=stop, times_only=True)[0]
+        return T
+
+    def _store(self, c, row, T) -> None:
+        while self.rows_built + len(c) > len(self.pool):
+            self.pool = np.concatenate([self.pool, np.zeros_like(self.pool)])
+        slots = self.rows_built + np.arange(len(c))
+        self.pool[slots] = np.concatenate([T, T], axis=1)
+        self.index[c, row] = slots
+        self.rows_built += len(c)
+        self._device = {}
+
+    def prefetch(self) -> None:
+        """Start building, in a thread, the rows nearly every trial set of a random failure
+        phase needs (see :func:`likely_classes`), while the main thread compiles the
+        Monte-Carlo program: XLA compiles on one thread, so a second core is free then.
+        :meth:`fill` (or :meth:`save`) stops the thread and keeps what it built; a row
+        depends only on its class and phase, so results are the same with or without."""
+        if self.rows_built or self.motion.failure_phase is not None or self._prefetch:
+            return
+        stop = threading.Event()
+        done: list = []
+        classes = self._classes(likely_classes(self.lookup.shape[0] + 1, self.view[1] // 2,
+                                               self.rows))
+        c = np.repeat(classes, self.rows)
+        row = np.tile(np.arange(self.rows), len(classes))
+
+        def work() -> None:
+            try:
+                done.append((c, row, self._compute(c, row, stop)))
+            except Exception:  # noqa: BLE001 -- a guess only: fill builds what is missing
+                pass
+
+        thread = threading.Thread(target=work, name="mcres-arrivals", daemon=True)
+        thread.start()
+        self._prefetch = (thread, stop, done)
+
+    def take_prefetched(self) -> None:
+        """Stop the :meth:`prefetch` thread and keep the rows it finished."""
+        if not self._prefetch:
+            return
+        thread, stop, done = self._prefetch
+        stop.set()
+        thread.join()
+        self._prefetch = None
+        if done:
+            c, row, T = done[0]
+            finished = ~np.isnan(T[:, 0])
+            keep = finished & (self.index[c, row] < 0)
+            self._store(c[keep], row[keep], T[keep])
 
     def cache_file(self, folder: Path) -> Path:
         """Where these tables live in the cache ``folder``: keyed by everything a row depends
@@ -296,6 +353,7 @@ class ClassTables:
 
     def save(self, folder: Path) -> None:
         """Keep the rows in the cache ``folder`` for later runs (atomically), if any are new."""
+        self.take_prefetched()
         if self.rows_built == self.saved_rows:
             return
         path = self.cache_file(folder)
@@ -318,6 +376,25 @@ class ClassTables:
                 arrays = (self.pool[: self.view[1]], self.index[: self.view[0]], self.lookup)
             self._device[view] = tuple(jax.device_put(x, where) for x in arrays)
         return self._device[view]
+
+
+def likely_classes(levels: int, most: int, rows: int) -> np.ndarray:
+    """Class codes (quarter turn 0) that nearly every main job with random failure phases
+    meets at every phase, at most ``most // rows`` of them, likeliest first: per destination
+    level ``l``, offsets within the leaf's own level-``l`` ancestor (``2^(l-1) - 1`` half
+    leaf sides), then at levels 2 and 3 one and two leaf sides past it (their lends: a lend
+    moves a container by one cell of its level, and the upper levels seldom lend). On UH's
+    main job 98-100 % of these rows are met, against 35-60 % of level 4's next ring."""
+    out = []
+    for excess in (0, 2, 4):
+        for level in range(2, levels + 1):
+            if excess and level > 3:
+                continue
+            reach = min(2 ** (level - 1) - 1 + excess, 2 * offset_width(level) - 1)
+            ring = [(cx, cy) for cx in range(1, reach + 1, 2) for cy in range(1, reach + 1, 2)
+                    if max(cx, cy) > (reach - 2 if excess else 0)]
+            out += [encode(level, 0, cx, cy) for cx, cy in ring]
+    return np.asarray(out[: max(most // rows, 0)], np.int64)
 
 
 def _savez(path: Path, arrays: dict) -> None:

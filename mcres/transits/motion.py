@@ -34,6 +34,7 @@ levels (0 without movers); distance is the sum of ``v T`` over the movers.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import partial
@@ -41,6 +42,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..geometry.airplane import airplane_path_length
 from ..geometry.levels import altitude, loiter_radius
@@ -151,7 +153,7 @@ def _arrivals(start, centre, radius, altitude, D, turn_radius, climb, speed, *, 
 
 
 def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
-             batch: int = 256):
+             batch: int = 256, stop=None, times_only: bool = False):
     """Arrival times ``(B, N)`` (s), path lengths (m) and join phases of ``B`` items, per
     ``psi`` of the grid: item ``b`` flies from pose ``start[b]`` (x, y, z, heading) to the
     level-``levels[b]`` circle around ``centres[b]`` (x, y), in any common frame.
@@ -159,6 +161,9 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
     Items go in batches of one fixed size, and ``turns`` (join phases are searched over that
     many turns; None: enough for the batch at hand) is static, so an item's result does not
     depend on the other items of its batch: float programs of one shape are the same program.
+    With ``turns`` given, every local device takes a batch at once (:func:`_spread`).
+    ``stop``: an event that, once set, leaves the items not started yet NaN; ``times_only``:
+    the lengths and phases come back empty.
     """
     start = np.atleast_2d(np.asarray(start, np.float64))
     centres = np.atleast_2d(np.asarray(centres, np.float64))
@@ -167,21 +172,59 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
     radius = np.asarray(motion.radius)[levels - 1]
     altitude = np.asarray(motion.altitude)[levels - 1]
     N = motion.phase_grid
-    out = [], [], []
+    fixed = (np.float32(motion.turn_radius), np.float32(motion.climb))
+    out, pending = ([], [], []), None
+    keep = 1 if times_only else 3
+    if turns is not None:
+        rows, lengths, search = _spread(tuple(jax.local_devices()), N * OVERSAMPLE, N, turns)
+        batch *= len(rows.mesh.devices.flat)
     for lo in range(0, len(centres), batch):
         hi = min(len(centres), lo + batch)
-        args = tuple(jnp.asarray(pad_rows(x[lo:hi], batch), jnp.float32)
-                     for x in (start, centres, radius, altitude))
-        fixed = (jnp.float32(motion.turn_radius), jnp.float32(motion.climb))
-        D = _lengths(*args, *fixed, samples=N * OVERSAMPLE)
-        need = turns
-        if need is None:
+        if stop is not None and stop.is_set():
+            got = (np.full((hi - lo, N), np.nan, np.float32),) * keep
+        elif turns is not None:
+            items = jax.device_put(_batch(lo, hi, batch, start, centres, radius, altitude), rows)
+            got = search(*items, lengths(*items, *fixed), *fixed, np.float32(motion.speed))
+        else:
+            args = tuple(jnp.asarray(x) for x in _batch(lo, hi, batch, start, centres, radius,
+                                                        altitude))
+            D = _lengths(*args, *fixed, samples=N * OVERSAMPLE)
             need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / args[2])) / (2 * math.pi)))
-        T, length, phase = _arrivals(*args, D, *fixed, jnp.float32(motion.speed), n_phase=N,
-                                     turns=need)
-        for acc, x in zip(out, (T, length, phase)):
-            acc.append(np.asarray(x)[: hi - lo])
+            got = _arrivals(*args, D, *fixed, np.float32(motion.speed), n_phase=N, turns=need)
+        # Collected one batch late: the next batch is dispatched first, so the devices do
+        # not wait on the host between batches.
+        pending, got = (hi - lo, got[:keep]), pending
+        _collect(out, got)
+    _collect(out, pending)
     return tuple(np.concatenate(x) if x else np.zeros((0, N), np.float32) for x in out)
+
+
+def _batch(lo: int, hi: int, size: int, *arrays) -> tuple:
+    return tuple(pad_rows(x[lo:hi], size).astype(np.float32) for x in arrays)
+
+
+def _collect(out: tuple, got) -> None:
+    if got is not None:
+        for acc, x in zip(out, got[1]):
+            acc.append(np.asarray(x)[: got[0]])
+
+
+@functools.cache
+def _spread(devices: tuple, samples: int, n_phase: int, turns: int):
+    """:func:`_lengths` and :func:`_arrivals` run on every device at once, a batch each: the
+    same two programs per device (``shard_map``: each device runs the function as written on
+    its own rows), so the same values as on one device, computed on every core (XLA runs
+    such loops on one thread per device; on CPU mcres makes a device per core). Both return
+    everything the functions do: a program with fewer outputs fuses differently, and its
+    values could differ in the last bit."""
+    mesh = Mesh(np.asarray(devices), ("items",))
+    rows, fixed = PartitionSpec("items"), PartitionSpec()
+    lengths = jax.jit(jax.shard_map(partial(_lengths.__wrapped__, samples=samples), mesh=mesh,
+                                    in_specs=(rows,) * 4 + (fixed,) * 2, out_specs=rows))
+    search = jax.jit(jax.shard_map(partial(_arrivals.__wrapped__, n_phase=n_phase, turns=turns),
+                                   mesh=mesh, in_specs=(rows,) * 5 + (fixed,) * 3,
+                                   out_specs=(rows,) * 3))
+    return NamedSharding(mesh, rows), lengths, search
 
 
 def break_off(motion: Motion, phi0) -> np.ndarray:
