@@ -6,6 +6,7 @@ import sys
 import textwrap
 import threading
 
+import jax
 import numpy as np
 
 from mcres.sim.model import Model
@@ -77,7 +78,24 @@ def test_prefetched_rows_are_the_filled_rows_and_totals_do_not_change(uh_config)
     shared = built.keys() & filled.keys()
     assert len(shared) > 0.5 * len(filled)  # most rows the run needed were guessed
     assert all(built[pair] == filled[pair] for pair in shared)
-    assert filled.keys() <= built.keys()  # and the rest were filled as before
+
+
+def test_a_fill_builds_likely_rows_in_its_padding(uh_config):
+    """The padding of a fill's last batch holds unbuilt rows of the classes it needed most."""
+    tables = ClassTables(Model(coarse(uh_config)).motion, 4)
+    codes = encode(np.array([2, 2, 3]), np.array([0, 1, 0]), np.array([1, 1, 3]),
+                   np.array([1, 1, 5]))
+    row_base = np.arange(20)
+    needed = {(int(code) & ~3, int(r)) for code in codes
+              for r in tables.row_of(np.full(20, code), row_base)}
+    assert len(needed) == 58  # quarter turns 0 and 1 of the first class share two rows
+    assert tables.fill(np.tile(codes, (20, 1)), row_base) == len(needed)
+    # The padding up to a full batch per device: every other row of both classes, no more.
+    assert tables.rows_built == min(256 * len(jax.local_devices()), 2 * GRID)
+    c, row = np.nonzero(tables.index[: tables.count] >= 0)
+    pairs = set(zip(np.asarray(tables.codes)[c].tolist(), row.tolist()))
+    assert len(pairs) == tables.rows_built and needed <= pairs  # each row once
+    assert {code for code, _ in pairs} == {int(code) & ~3 for code in codes}
 
 
 class StopAfter:

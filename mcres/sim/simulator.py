@@ -23,6 +23,7 @@ from ..engine.failures import build_failure_tables, sampler
 from ..engine.strategy import Strategy
 from ..transits.classes import ClassTables, build_mover_tables
 from ..transits.times import codes_times
+from ..util.memory import release_free_memory
 from ..util.programs import SavedPrograms
 from .accumulator import Accumulator
 from .model import Model
@@ -69,6 +70,7 @@ class Simulator:
         self.by_index = sampling is not None
         self.ftables = build_failure_tables(model.packing)
         self.compile_s = None
+        self._growing = False  # the last chunk folded needed arrival rows built
         self.classes = self.movers = None
         self.timing = {}  # the transit times' static options (see run_chunk)
         if model.timed:
@@ -146,9 +148,11 @@ class Simulator:
         tables (:func:`codes_times`) is a program of its own, 1.9 s of a cold UH run's
         compile. A row has one value wherever it is read from, so the times are the same."""
         times = timing["times"]
-        if bool(times.missing.any()):  # not built yet, or past the engine's view of the tables
+        self._growing = bool(times.missing.any())
+        if self._growing:  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
+            release_free_memory()
             view = self.classes.view
             if again is not None and self.classes.count <= view[0] and \
                     self.classes.rows_built <= view[1]:
@@ -188,11 +192,18 @@ class Simulator:
         # them up again when folded (a row does not depend on when it is built).
         previous = None
         for start in range(first, trials, self.chunk_size):
+            if previous is not None and self._growing:
+                # The last fold built arrival rows, so this one likely will too: fold first,
+                # so that this chunk reads the rows just built (not a rerun for them) and the
+                # tables' superseded device copy is freed before the next is made.
+                fold(*previous)
+                previous = None
             t0 = time.perf_counter()
             out = self._launch(key, start, trials, index)
             if self.compile_s is None:
                 jax.block_until_ready(out)
                 self.compile_s = time.perf_counter() - t0
+                release_free_memory()  # what the compiler freed (see release_free_memory)
             if previous is not None:
                 fold(*previous)
             previous = start, out

@@ -27,7 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.files import atomic_write
-from .motion import Motion, arrivals, break_off
+from ..util.memory import release_free_memory
+from .motion import BATCH, Motion, arrivals, break_off
 
 #: Bits of one offset coordinate in a class code (offsets stay below 5 * 2^(L-1) <= 640).
 _COORD_BITS = 12
@@ -36,6 +37,9 @@ _COORD_BITS = 12
 #: rows hold every row the UH main job (10,000 trials at each of 20 points) meets, at 94 MB.
 VIEW_ROWS = 32768
 VIEW_CLASSES = 4096
+
+#: Rows per call of :meth:`ClassTables.prefetch`'s thread (a multiple of every batch size).
+PREFETCH_PIECE = 4096
 
 
 def quarter_turn(dx, dy):
@@ -229,9 +233,30 @@ class ClassTables:
         pairs = np.unique((codes.astype(np.int64) << 16 | rows)[codes >= 0])
         c, row = self._missing(self._classes(pairs >> 16), pairs & 0xFFFF)
         if len(c):
-            self._store(c, row, self._compute(c, row))
+            spare_c, spare_row = self._spare(c, row)
+            c_all, row_all = np.concatenate([c, spare_c]), np.concatenate([row, spare_row])
+            self._store(c_all, row_all, self._compute(c_all, row_all))
         self.build_seconds += time.perf_counter() - t0
         return len(c)
+
+    def _spare(self, c: np.ndarray, row: np.ndarray):
+        """Rows to build in the padding of the last batch (computed anyway): the rows not
+        built yet of the classes this fill needs most, which later chunks are likely to
+        meet (a late chunk of the UH main job needs a few hundred rows, padded to 512)."""
+        devices = len(jax.local_devices())
+        # Only in the first three quarters of the view: the rows a run needs must stay in it.
+        spare = min(-len(c) % (BATCH * devices),
+                    self.view[1] * 3 // 4 - self.rows_built - len(c))
+        if spare <= 0 or self.motion.failure_phase is not None:
+            return c[:0], row[:0]
+        classes, inverse, count = np.unique(c, return_inverse=True, return_counts=True)
+        order = np.argsort(-count, kind="stable")  # the classes, most rows needed first
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        unbuilt = self.index[classes[order]] < 0
+        unbuilt[rank[inverse], row] = False  # built by this fill already
+        k, r = np.nonzero(unbuilt)  # class by class, in rank order
+        return classes[order][k][:spare], r[:spare]
 
     def _missing(self, c: np.ndarray, row: np.ndarray):
         """The (class, row) pairs not built yet, each once, in the order first named: codes
@@ -286,7 +311,14 @@ class ClassTables:
 
         def work() -> None:
             try:
-                done.append((c, row, self._compute(c, row, stop)))
+                # In pieces, the C heap trimmed after each: the compiler on the other core
+                # frees and allocates hundreds of MB, and the cold run's peak memory is then.
+                T = []
+                for lo in range(0, len(c), PREFETCH_PIECE):
+                    T.append(self._compute(c[lo:lo + PREFETCH_PIECE],
+                                           row[lo:lo + PREFETCH_PIECE], stop))
+                    release_free_memory()
+                done.append((c, row, np.concatenate(T)))
             except Exception:  # noqa: BLE001 -- a guess only: fill builds what is missing
                 pass
 

@@ -52,6 +52,10 @@ from ..util.arrays import pad_rows, power_of_two
 OVERSAMPLE = 2
 
 
+#: Items per batch of :func:`arrivals` (per device): one shape, one program.
+BATCH = 256
+
+
 #: A path fits the time available to within this relative shortfall (and 1 mm): float32
 #: round-off at an exact crossing must not decide between the crossing and the next sample.
 FIT_TOLERANCE = 1e-5
@@ -153,7 +157,7 @@ def _arrivals(start, centre, radius, altitude, D, turn_radius, climb, speed, *, 
 
 
 def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
-             batch: int = 256, stop=None, times_only: bool = False):
+             batch: int = BATCH, stop=None, times_only: bool = False):
     """Arrival times ``(B, N)`` (s), path lengths (m) and join phases of ``B`` items, per
     ``psi`` of the grid: item ``b`` flies from pose ``start[b]`` (x, y, z, heading) to the
     level-``levels[b]`` circle around ``centres[b]`` (x, y), in any common frame.

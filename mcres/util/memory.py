@@ -21,3 +21,18 @@ def peak_rss_mb() -> float:
     except OSError:
         pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def release_free_memory() -> None:
+    """Hand the C heap's free pages back to the system (glibc's ``malloc_trim``).
+
+    XLA's compiler and the arrays of a cold run free hundreds of MB that glibc keeps mapped
+    in its arenas, so the resident size stays at its highest and the next allocations come
+    on top of it in another arena; trimmed, they reuse the pages. A no-op without glibc.
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass

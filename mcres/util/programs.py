@@ -26,6 +26,7 @@ from typing import Callable
 import jax
 
 from .files import atomic_write
+from .memory import release_free_memory
 
 
 class SavedPrograms:
@@ -53,6 +54,9 @@ class SavedPrograms:
         program = self._calls.get(key)
         if program is None:
             program = self._calls[key] = self._program(key, fn, tree, impls, flat, static)
+            # The tracing's garbage back to the system before XLA compiles the program: the
+            # cold main job's peak memory is that compile (issue 15, 1 GB).
+            release_free_memory()
         return program(*flat)
 
     def _program(self, key: str, fn, tree, impls: dict, flat: list, static: dict) -> Callable:
