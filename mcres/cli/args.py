@@ -117,7 +117,7 @@ def _prepare_jax(args, every_core: bool = False) -> Path | None:
     return folder
 
 
-def _preload(*modules: str) -> threading.Thread:
+def _preload(*modules: str, after: threading.Event | None = None) -> threading.Thread:
     """Import ``modules`` in a thread: what a run needs only at its end (the summary's
     scipy.stats and pandas, a second or more to import), imported while the main thread waits
     on XLA (loading and running the programs, which releases the GIL). Started once JAX is
@@ -125,6 +125,8 @@ def _preload(*modules: str) -> threading.Thread:
     anything forks. A failed import is left to the main thread's own, which reports it."""
 
     def work() -> None:
+        if after is not None:  # not before this event
+            after.wait()
         for name in modules:
             try:
                 importlib.import_module(name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,7 +31,10 @@ def cmd_run(args) -> int:
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
     cache = _prepare_jax(args, every_core=args.coordinator is None)
-    preload = _preload("scipy.stats", "pandas")
+    # Imported once the chunk program is compiled: that compile is the cold run's peak
+    # memory, and the 90 MB of these modules are not needed before the summary.
+    compiled = threading.Event()
+    preload = _preload("scipy.stats", "pandas", after=compiled)
     from ..outputs.runs import write_run
     from ..sim.checkpoint import checkpoint_path
     from ..sim.simulate import simulate
@@ -42,11 +46,14 @@ def cmd_run(args) -> int:
     try:
         result = simulate(config, progress=not args.quiet and writer, checkpoint=checkpoint,
                           resume=args.resume, checkpoint_every=args.checkpoint_every,
-                          devices=_devices(args.devices), cache=cache)
+                          devices=_devices(args.devices), cache=cache,
+                          on_compiled=compiled.set)
     except KeyboardInterrupt:
         print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
               file=sys.stderr)
         return 130
+    finally:
+        compiled.set()  # a run with no chunk program of its own (or none compiled)
     preload.join()  # its imports finished before the folder is written and the process leaves
     if not writer:
         return 0

@@ -72,7 +72,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
              chunk_size: int | None = None, progress: bool = False,
              checkpoint: Path | None = None, resume: bool = False,
              checkpoint_every: float = 5.0, devices: list | None = None,
-             cache: Path | None = None) -> RunResult:
+             cache: Path | None = None, on_compiled=None) -> RunResult:
     """Run every point of ``config`` (headline first, then the sweep) and return the totals.
 
     ``config`` may be a :class:`Model`, whose packing and tables are then reused.
@@ -84,6 +84,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     ``jax.distributed`` (several processes), each process runs a contiguous, chunk-aligned
     slice of the trial indices and every process returns the merged totals. ``cache``: a
     folder to take arrival tables from and leave them in (:mod:`mcres.util.cache`).
+    ``on_compiled()`` is called once the first chunk has run (its program compiled).
 
     ``provenance["timings_s"]`` says where the time went: packing (the model), compile (the
     first chunk), arrival tables (built on the host) and simulation (the rest).
@@ -101,6 +102,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     config = model.config
     packing_s = time.perf_counter() - t0
     simulator = Simulator(model, devices=devices, cache=cache)
+    simulator.on_compiled = on_compiled
     if jax.process_count() > 1:
         return _simulate_distributed(model, simulator, checkpoint is not None or resume,
                                      packing_s)
@@ -112,9 +114,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     total = config.run.trials * len(points)
     done = sum(p.acc.trials for p in points)
     if simulator.classes is not None and total - done >= PREFETCH_TRIALS:
-        # Cold: the rows nearly every trial needs, built while the chunk program compiles
-        # (a no-op once rows came from the cache).
-        simulator.classes.prefetch()
+        simulator.classes.prefetch()  # built while the program compiles (cold runs only)
     bar = _progress_bar(total, done) if progress else None
     last_save = time.monotonic()
 

@@ -71,6 +71,7 @@ class Simulator:
         self.ftables = build_failure_tables(model.packing)
         self.compile_s = None
         self._growing = False  # the last chunk folded needed arrival rows built
+        self.on_compiled = None  # called once the first chunk has run (see simulate)
         self.classes = self.movers = None
         self.timing = {}  # the transit times' static options (see run_chunk)
         if model.timed:
@@ -204,6 +205,8 @@ class Simulator:
                 jax.block_until_ready(out)
                 self.compile_s = time.perf_counter() - t0
                 release_free_memory()  # what the compiler freed (see release_free_memory)
+                if self.on_compiled is not None:
+                    self.on_compiled()
             if previous is not None:
                 fold(*previous)
             previous = start, out

@@ -39,7 +39,7 @@ VIEW_ROWS = 32768
 VIEW_CLASSES = 4096
 
 #: Rows per call of :meth:`ClassTables.prefetch`'s thread (a multiple of every batch size).
-PREFETCH_PIECE = 4096
+PREFETCH_PIECE = 1024
 
 
 def quarter_turn(dx, dy):
