@@ -8,6 +8,7 @@ import threading
 
 import jax
 import numpy as np
+from conftest import CONFIGS
 
 from mcres.sim.model import Model
 from mcres.sim.simulator import Simulator
@@ -130,11 +131,13 @@ def test_a_stopped_prefetch_keeps_only_the_rows_it_finished(uh_config):
 
 
 SPREAD = textwrap.dedent("""
+    import sys
     import numpy as np, jax
     from mcres.config import load_config
-    from mcres.sim.model import Model
+    from conftest import CONFIGS
+from mcres.sim.model import Model
     from mcres.transits import motion as M
-    config = load_config("configs/uh.yaml")
+    config = load_config(sys.argv[1])
     t = config.transitions.model_copy(update={"phase_grid": 72})
     motion = Model(config.model_copy(update={"transitions": t})).motion
     assert len(jax.local_devices()) == 2
@@ -169,7 +172,7 @@ SPREAD = textwrap.dedent("""
 def test_arrivals_on_two_devices_are_those_of_one_bit_for_bit():
     """Batches spread over a device per core run the same programs as one device did."""
     env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2", "JAX_PLATFORMS": "cpu"}
-    out = subprocess.run([sys.executable, "-c", SPREAD], env=env, capture_output=True,
-                         text=True, timeout=300)
+    out = subprocess.run([sys.executable, "-c", SPREAD, str(CONFIGS / "uh.yaml")], env=env,
+                         capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "same"

@@ -84,7 +84,8 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     ``jax.distributed`` (several processes), each process runs a contiguous, chunk-aligned
     slice of the trial indices and every process returns the merged totals. ``cache``: a
     folder to take arrival tables from and leave them in (:mod:`mcres.util.cache`).
-    ``on_compiled()`` is called once the first chunk has run (its program compiled).
+    ``on_compiled()`` is called once the first chunk has run (its program compiled), and at
+    once when the arrival tables came from the cache.
 
     ``provenance["timings_s"]`` says where the time went: packing (the model), compile (the
     first chunk), arrival tables (built on the host) and simulation (the rest).
@@ -113,8 +114,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         points = saver.load() or points
     total = config.run.trials * len(points)
     done = sum(p.acc.trials for p in points)
-    if simulator.classes is not None and total - done >= PREFETCH_TRIALS:
-        simulator.classes.prefetch()  # built while the program compiles (cold runs only)
+    _start_tables(simulator, total - done, on_compiled)
     bar = _progress_bar(total, done) if progress else None
     last_save = time.monotonic()
 
@@ -147,6 +147,17 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
                              packing_s)
     return RunResult(config, model, points, provenance, mission=_mission(model, cache),
                      comms=_comms(model))
+
+
+def _start_tables(simulator: Simulator, trials: int, on_compiled) -> None:
+    """A cold run's likely arrival rows, built while the program compiles; a rerun (its
+    tables from the cache) has no cold compile's peak memory to keep clear of."""
+    if simulator.classes is None:
+        return
+    if trials >= PREFETCH_TRIALS:
+        simulator.classes.prefetch()  # a no-op once rows came from the cache
+    if on_compiled is not None and simulator.classes.rows_built:
+        on_compiled()
 
 
 def _simulate_distributed(model: Model, simulator: Simulator, checkpointed: bool,

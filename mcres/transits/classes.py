@@ -415,8 +415,9 @@ def likely_classes(levels: int, most: int, rows: int) -> np.ndarray:
     meets at every phase, at most ``most // rows`` of them, likeliest first: per destination
     level ``l``, offsets within the leaf's own level-``l`` ancestor (``2^(l-1) - 1`` half
     leaf sides), then at levels 2 and 3 one and two leaf sides past it (their lends: a lend
-    moves a container by one cell of its level, and the upper levels seldom lend). On UH's
-    main job 98-100 % of these rows are met, against 35-60 % of level 4's next ring."""
+    moves a container by one cell of its level, and the upper levels seldom lend). UH's main
+    job meets 14,611 of these 14,760 rows (half the rows it needs), against 35-60 % of
+    level 4's next ring."""
     out = []
     for excess in (0, 2, 4):
         for level in range(2, levels + 1):
