@@ -134,8 +134,7 @@ SPREAD = textwrap.dedent("""
     import sys
     import numpy as np, jax
     from mcres.config import load_config
-    from conftest import CONFIGS
-from mcres.sim.model import Model
+    from mcres.sim.model import Model
     from mcres.transits import motion as M
     config = load_config(sys.argv[1])
     t = config.transitions.model_copy(update={"phase_grid": 72})
