@@ -141,8 +141,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    if cache is not None:
-        simulator.save_tables(cache)
+    simulator.save_tables(cache)  # without a cache, only stops a prefetch still running
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
     return RunResult(config, model, points, provenance, mission=_mission(model, cache),

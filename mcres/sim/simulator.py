@@ -100,10 +100,13 @@ class Simulator:
                 self.selection = jax.device_put(self.selection, replicated)
             self._replicated = replicated
 
-    def save_tables(self, cache: Path) -> None:
-        """Keep the arrival rows built so far in the cache folder, for later runs."""
+    def save_tables(self, cache: Path | None) -> None:
+        """Keep the arrival rows built so far in the cache folder, for later runs (None:
+        none; a :meth:`ClassTables.prefetch` still running is stopped either way)."""
         if self.classes is not None:
-            self.classes.save(cache)
+            self.classes.take_prefetched()
+            if cache is not None:
+                self.classes.save(cache)
 
     def chunk(self, key: jax.Array, start: int, trials: int, index: int = 0):
         """One engine call: trials ``start .. start+chunk_size-1`` of sweep point ``index``."""
