@@ -24,6 +24,11 @@ from .simulator import Simulator, point_params
 if TYPE_CHECKING:
     import pandas as pd
 
+#: Runs of at least this many trials (all points) start building likely arrival rows before
+#: the first chunk (:meth:`~mcres.transits.classes.ClassTables.prefetch`); a small run meets
+#: too few of them to be worth a core while the program compiles.
+PREFETCH_TRIALS = 50_000
+
 
 @dataclass
 class RunResult:
@@ -67,7 +72,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
              chunk_size: int | None = None, progress: bool = False,
              checkpoint: Path | None = None, resume: bool = False,
              checkpoint_every: float = 5.0, devices: list | None = None,
-             cache: Path | None = None) -> RunResult:
+             cache: Path | None = None, on_compiled=None) -> RunResult:
     """Run every point of ``config`` (headline first, then the sweep) and return the totals.
 
     ``config`` may be a :class:`Model`, whose packing and tables are then reused.
@@ -79,6 +84,8 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     ``jax.distributed`` (several processes), each process runs a contiguous, chunk-aligned
     slice of the trial indices and every process returns the merged totals. ``cache``: a
     folder to take arrival tables from and leave them in (:mod:`mcres.util.cache`).
+    ``on_compiled()`` is called once the first chunk has run (its program compiled), and at
+    once when the arrival tables came from the cache.
 
     ``provenance["timings_s"]`` says where the time went: packing (the model), compile (the
     first chunk), arrival tables (built on the host) and simulation (the rest).
@@ -96,6 +103,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     config = model.config
     packing_s = time.perf_counter() - t0
     simulator = Simulator(model, devices=devices, cache=cache)
+    simulator.on_compiled = on_compiled
     if jax.process_count() > 1:
         return _simulate_distributed(model, simulator, checkpoint is not None or resume,
                                      packing_s)
@@ -106,6 +114,7 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         points = saver.load() or points
     total = config.run.trials * len(points)
     done = sum(p.acc.trials for p in points)
+    _start_tables(simulator, total - done, on_compiled)
     bar = _progress_bar(total, done) if progress else None
     last_save = time.monotonic()
 
@@ -132,12 +141,22 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    if cache is not None:
-        simulator.save_tables(cache)
+    simulator.save_tables(cache)  # without a cache, only stops a prefetch still running
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
     return RunResult(config, model, points, provenance, mission=_mission(model, cache),
                      comms=_comms(model))
+
+
+def _start_tables(simulator: Simulator, trials: int, on_compiled) -> None:
+    """A cold run's likely arrival rows, built while the program compiles; a rerun (its
+    tables from the cache) has no cold compile's peak memory to keep clear of."""
+    if simulator.classes is None:
+        return
+    if trials >= PREFETCH_TRIALS:
+        simulator.classes.prefetch()  # a no-op once rows came from the cache
+    if on_compiled is not None and simulator.classes.rows_built:
+        on_compiled()
 
 
 def _simulate_distributed(model: Model, simulator: Simulator, checkpointed: bool,
