@@ -53,4 +53,10 @@ def entry(argv: list[str] | None = None) -> None:
         sys.exit(code)
     sys.stdout.flush()
     sys.stderr.flush()
+    import jax
+
+    if jax.distributed.is_initialized():
+        # Process 0 hosts the coordination service: gone without the shutdown barrier, it
+        # leaves the processes still polling it to abort (SIGABRT), whichever ends first.
+        jax.distributed.shutdown()
     os._exit(code if isinstance(code, int) else 1)
