@@ -9,17 +9,11 @@ import threading
 import jax
 import numpy as np
 from conftest import CONFIGS
+from test_time_to_answer import GRID, coarse
 
 from mcres.sim.model import Model
 from mcres.sim.simulator import Simulator
 from mcres.transits.classes import ClassTables, decode, encode, likely_classes
-
-GRID = 72  # a coarse phase grid keeps the arrival tables quick to build
-
-
-def coarse(config):
-    t = config.transitions.model_copy(update={"phase_grid": GRID})
-    return config.model_copy(update={"transitions": t})
 
 
 def totals(acc):

@@ -13,13 +13,11 @@ from concurrent.futures import Future
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_time_to_answer import coarse
+from test_report_speed import small_uh_run
 
 import mcres.util.saved_arrays as saved
 from mcres.outputs.report import write_report
 from mcres.outputs.report.example import prepare
-from mcres.outputs.runs import write_run
-from mcres.sim.simulate import simulate
 from mcres.transits.flights import PATH_ROWS, _airplane_path, _words
 from mcres.util.arrays import pad_rows
 
@@ -112,10 +110,7 @@ def test_the_flights_words_are_the_airplane_path_programs(uh_model):
 
 @pytest.fixture(scope="module")
 def run_dir(uh_config, tmp_path_factory):
-    config = coarse(uh_config).model_copy(
-        update={"sweep": uh_config.sweep.model_copy(update={"values": [0, 19]}), "expect": []})
-    return write_run(simulate(config, trials=128, seed=0, chunk_size=128),
-                     tmp_path_factory.mktemp("cache") / "uh", report=False)
+    return small_uh_run(uh_config, tmp_path_factory.mktemp("cache"))
 
 
 def _report(run_dir, tmp_path, name, **kwargs) -> bytes:

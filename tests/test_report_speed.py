@@ -26,12 +26,17 @@ from mcres.outputs.runs import write_run
 from mcres.sim.simulate import simulate
 
 
-@pytest.fixture(scope="module")
-def small_run_dir(uh_config, tmp_path_factory):
+def small_uh_run(uh_config, folder):
+    """A UH run folder of two points (0 and 19 losses), 128 trials, without its report."""
     config = coarse(uh_config).model_copy(
         update={"sweep": uh_config.sweep.model_copy(update={"values": [0, 19]}), "expect": []})
-    return write_run(simulate(config, trials=128, seed=0, chunk_size=128),
-                     tmp_path_factory.mktemp("speed") / "uh", report=False)
+    return write_run(simulate(config, trials=128, seed=0, chunk_size=128), folder / "uh",
+                     report=False)
+
+
+@pytest.fixture(scope="module")
+def small_run_dir(uh_config, tmp_path_factory):
+    return small_uh_run(uh_config, tmp_path_factory.mktemp("speed"))
 
 
 @pytest.fixture(scope="module")
