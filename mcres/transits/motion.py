@@ -179,9 +179,12 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
     fixed = (np.float32(motion.turn_radius), np.float32(motion.climb))
     out, pending = ([], [], []), None
     keep = 1 if times_only else 3
-    if turns is not None:
-        rows, lengths, search = _spread(tuple(jax.local_devices()), N * OVERSAMPLE, N, turns)
-        batch *= len(rows.mesh.devices.flat)
+    # Without ``turns``, at least as many as the class tables search (:meth:`Motion.turns`):
+    # the same two programs then serve the report's flights (no compile of their own).
+    floor = max((motion.turns(lv) for lv in range(2, len(motion.radius) + 1)), default=1)
+    devices = tuple(jax.local_devices())
+    rows, lengths, search = _spread(devices, N * OVERSAMPLE, N, turns or floor)
+    batch *= len(rows.mesh.devices.flat)
     for lo in range(0, len(centres), batch):
         hi = min(len(centres), lo + batch)
         if stop is not None and stop.is_set():
@@ -190,11 +193,11 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
             items = jax.device_put(_batch(lo, hi, batch, start, centres, radius, altitude), rows)
             got = search(*items, lengths(*items, *fixed), *fixed, np.float32(motion.speed))
         else:
-            args = tuple(jnp.asarray(x) for x in _batch(lo, hi, batch, start, centres, radius,
-                                                        altitude))
-            D = _lengths(*args, *fixed, samples=N * OVERSAMPLE)
-            need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / args[2])) / (2 * math.pi)))
-            got = _arrivals(*args, D, *fixed, np.float32(motion.speed), n_phase=N, turns=need)
+            items = jax.device_put(_batch(lo, hi, batch, start, centres, radius, altitude), rows)
+            D = lengths(*items, *fixed)
+            need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / items[2])) / (2 * math.pi)))
+            search = _spread(devices, N * OVERSAMPLE, N, max(need, floor))[2]
+            got = search(*items, D, *fixed, np.float32(motion.speed))
         # Collected one batch late: the next batch is dispatched first, so the devices do
         # not wait on the host between batches.
         pending, got = (hi - lo, got[:keep]), pending
