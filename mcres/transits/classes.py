@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..util.files import atomic_write
+from ..util.files import write_npz
 from ..util.memory import release_free_memory
 from .motion import BATCH, Motion, arrivals, break_off
 
@@ -394,7 +394,7 @@ class ClassTables:
         arrays = dict(pool=self.pool[: self.rows_built, :half], index=self.index,
                       lookup=self.lookup,
                       codes=np.asarray(self.codes, np.int64))
-        atomic_write(path, lambda tmp: _savez(tmp, arrays))
+        write_npz(path, arrays)
         self.saved_rows = self.rows_built
 
     def device(self, where=None, view: bool = False):
@@ -430,9 +430,6 @@ def likely_classes(levels: int, most: int, rows: int) -> np.ndarray:
     return np.asarray(out[: max(most // rows, 0)], np.int64)
 
 
-def _savez(path: Path, arrays: dict) -> None:
-    with open(path, "wb") as fh:  # a file object: np.savez would add ".npz" to a name
-        np.savez(fh, **arrays)
 
 
 @functools.cache

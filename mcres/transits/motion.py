@@ -189,15 +189,14 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
         hi = min(len(centres), lo + batch)
         if stop is not None and stop.is_set():
             got = (np.full((hi - lo, N), np.nan, np.float32),) * keep
-        elif turns is not None:
-            items = jax.device_put(_batch(lo, hi, batch, start, centres, radius, altitude), rows)
-            got = search(*items, lengths(*items, *fixed), *fixed, np.float32(motion.speed))
         else:
             items = jax.device_put(_batch(lo, hi, batch, start, centres, radius, altitude), rows)
             D = lengths(*items, *fixed)
-            need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / items[2])) / (2 * math.pi)))
-            search = _spread(devices, N * OVERSAMPLE, N, max(need, floor))[2]
-            got = search(*items, D, *fixed, np.float32(motion.speed))
+            find = search
+            if turns is None:  # enough for this batch, and no fewer than the tables search
+                need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / items[2])) / (2 * math.pi)))
+                find = _spread(devices, N * OVERSAMPLE, N, max(need, floor))[2]
+            got = find(*items, D, *fixed, np.float32(motion.speed))
         # Collected one batch late: the next batch is dispatched first, so the devices do
         # not wait on the host between batches.
         pending, got = (hi - lo, got[:keep]), pending

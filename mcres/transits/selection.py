@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import pad_rows
-from ..util.files import atomic_write
+from ..util.files import write_npz
 from .motion import OVERSAMPLE, Motion, _lengths, break_off
 
 #: Arrival keys are compared at this resolution, seconds (see the module docstring).
@@ -129,11 +129,7 @@ def cached_selection_keys(motion: Motion, levels: int, grid: tuple[int, int],
         pass  # none yet, or unreadable: built again
     keys = selection_keys(motion, levels, grid)
     path.parent.mkdir(parents=True, exist_ok=True)
-
-    def write(tmp):
-        with open(tmp, "wb") as fh:  # a file object: np.savez would add ".npz" to a name
-            np.savez(fh, **dict(zip(names, keys)))
-    atomic_write(path, write)
+    write_npz(path, dict(zip(names, keys)))
     return keys
 
 

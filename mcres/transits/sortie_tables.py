@@ -36,8 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import power_of_two
-from ..util.files import atomic_write
-from .classes import _arrival_code, _savez
+from ..util.files import write_npz
+from .classes import _arrival_code
 from .motion import Motion, arrivals
 
 #: Items per call of the arrival search (fixed: see the module docstring).
@@ -179,5 +179,5 @@ class SortieTables:
         table = T.reshape(len(classes), N, N)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(path, lambda tmp: _savez(tmp, {"table": table}))
+            write_npz(path, {"table": table})
         return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)

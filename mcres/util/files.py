@@ -27,6 +27,17 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     return path
 
 
+def write_npz(path: str | Path, arrays: dict) -> Path:
+    """``np.savez`` of ``arrays`` to ``path``, atomically (:func:`atomic_write`)."""
+    import numpy as np
+
+    def write(temporary: Path) -> None:
+        with open(temporary, "wb") as fh:  # a file object: np.savez would add ".npz" to a name
+            np.savez(fh, **arrays)
+
+    return atomic_write(path, write)
+
+
 def write_text(path: str | Path, text: str) -> Path:
     """:func:`atomic_write` of a UTF-8 text."""
     return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))

@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 
 from .cache import cache_dir
-from .files import atomic_write
+from .files import write_npz
 from .programs import _source_digest
 
 
@@ -70,16 +70,9 @@ def saved_arrays(name: str, fn: Callable[..., dict], *args) -> dict:
     try:
         with np.load(path, allow_pickle=False) as saved:
             return {key: saved[key] for key in saved.files}
-    except FileNotFoundError:
-        pass
-    except Exception:  # noqa: BLE001 -- unreadable (truncated, another format): computed
-        pass  # again and written over, never trusted
+    except Exception:  # noqa: BLE001 -- none yet, or unreadable (truncated, another
+        pass  # format): computed again and written over, never trusted
     result = {key: np.asarray(value) for key, value in fn(*args).items()}
     folder.mkdir(parents=True, exist_ok=True)
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "wb") as out:
-            np.savez(out, **result)
-
-    atomic_write(path, write)
+    write_npz(path, result)
     return result
