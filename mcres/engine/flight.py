@@ -74,6 +74,23 @@ def positions(ft: FlightTables, n: int, grids: list, leaf_pos: jax.Array):
     return lvl, x, y
 
 
+def first(mask: jax.Array, size: int) -> jax.Array:
+    """``jnp.nonzero(mask, size=size, fill_value=len(mask))[0]`` for a 1-D mask, without its
+    scatter (slow on CPU inside a vmap). A few slots are taken one minimum at a time; more,
+    as the number of positions whose running count is at most the slot's index."""
+    n = mask.shape[0]
+    if size <= 8:
+        idx = jnp.where(mask, jnp.arange(n, dtype=jnp.int32), n)
+        out = []
+        for _ in range(size):
+            out.append(idx.min())
+            idx = jnp.where(idx == out[-1], n, idx)
+        return jnp.stack(out)
+    count = jnp.cumsum(mask.astype(jnp.int32))
+    return (count[None, :] <= jnp.arange(size, dtype=jnp.int32)[:, None]).sum(
+        axis=1, dtype=jnp.int32)
+
+
 class Legs(NamedTuple):
     """One trial's movers at one event (per UAV; non-movers masked)."""
 
@@ -85,10 +102,17 @@ class Legs(NamedTuple):
     brk: jax.Array  # (n,) float32 break-off time
 
 
-def legs(ft: FlightTables, N: int, before, after, arrive, refs, now, delay) -> Legs:
-    """The movers from planned positions ``before`` to ``after`` ((level, x, y) each)."""
+def movers(before, after) -> jax.Array:
+    """Who moves between planned positions ``before`` and ``after`` ((level, x, y) each)."""
     (lv0, x0, y0), (lv1, x1, y1) = before, after
-    mover = (lv1 > 0) & ((lv1 != lv0) | (x1 != x0) | (y1 != y0))
+    return (lv1 > 0) & ((lv1 != lv0) | (x1 != x0) | (y1 != y0))
+
+
+def legs(ft: FlightTables, N: int, before, after, arrive, refs, now, delay) -> Legs:
+    """The movers from planned positions ``before`` to ``after`` ((level, x, y) each, per
+    UAV or for a few UAVs gathered)."""
+    (lv0, x0, y0), (lv1, x1, y1) = before, after
+    mover = movers(before, after)
     dx, dy = x1 - x0, y1 - y0
     q = jnp.where((dx > 0) & (dy >= 0), 0,
                   jnp.where((dx <= 0) & (dy > 0), 1, jnp.where((dx < 0) & (dy <= 0), 2, 3)))

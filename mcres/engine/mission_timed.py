@@ -78,43 +78,68 @@ def _close(tables: Tables, grid, c: _Carry, t1, grid_end) -> _Carry:
     return jax.lax.cond((hi > lo).any(), jax.vmap(more), lambda c, *_: c, c, E, lo, hi)
 
 
-def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, moved) -> _Carry:
-    """One trial's state after its event at ``now``."""
-    latest = jnp.where(moved, arrive - now, 0.0).max(initial=0.0)
+def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, latest) -> _Carry:
+    """One trial's state after its event at ``now`` (``latest``: its recovery time)."""
     return c._replace(
         grids=grids, t=now, cov=out.covered_weight, qual=out.quality_weight,
         lost=c.lost | ~out.success,
         loss_time=jnp.where(~out.success & ~c.lost, now, c.loss_time),
         events=c.events + 1, moves=c.moves + out.moves, where=where, arrive=arrive,
-        refs=refs, recovery=c.recovery.at[c.events].set(latest, mode="drop"),
+        refs=refs, recovery=jnp.where(jnp.arange(c.recovery.shape[0]) == c.events, latest,
+                                      c.recovery),
         missing=c.missing | missing)
 
 
-#: Mover slots of an event's flights (see ``event`` in :func:`timed_sorties`).
-FEW = 8
+#: Mover slots of an event's flights, in tiers (see ``event`` in :func:`timed_sorties`):
+#: a batch's busiest trial moves 2 to 4 UAVs at most events.
+FEW = (4, 8)
+#: Trial slots of an event's reference search, in tiers (see ``_fly``): half of the events
+#: that need one need it for at most 10 of a batch's 512 trials, 95 % for at most 100.
+REFS = (16, 128)
 
 
-def _fly(ft: fl.FlightTables, N: int, legs: fl.Legs, refs, arrive, slots: int):
-    """A batch's flights with the movers of each trial gathered into ``slots`` slots: the
-    new references, arrivals and whether a class was missing."""
+def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, delay,
+         slots: int):
+    """A batch's flights from planned positions ``before`` to ``after`` (the ``mover`` mask),
+    the movers of each trial gathered into ``slots`` slots first: the new references and
+    arrivals, whether a class was missing, and each trial's latest arrival after ``now``."""
     n = arrive.shape[1]
 
-    def gather(legs, refs):
-        at = jnp.nonzero(legs.mover, size=slots, fill_value=n)[0]
-        few = jax.tree.map(lambda x: x[jnp.minimum(at, n - 1)], legs)._replace(mover=at < n)
-        need = (few.mover & (refs[jnp.clip(few.to - 1, 0, refs.shape[0] - 1)] < 0)).any()
-        return at, few, need
+    def gather(before, after, mover, arrive, refs, now, delay):
+        at = fl.first(mover, slots)
+        few = lambda x: x[jnp.minimum(at, n - 1)]  # noqa: E731
+        g = fl.legs(ft, N, jax.tree.map(few, before), jax.tree.map(few, after), few(arrive),
+                    refs, now, few(delay))
+        g = g._replace(mover=g.mover & (at < n))
+        need = (g.mover & (refs[jnp.clip(g.to - 1, 0, refs.shape[0] - 1)] < 0)).any()
+        return at, g, need
 
-    at, few, need = jax.vmap(gather)(legs, refs)
-    refs = jax.lax.cond(need.any(), jax.vmap(lambda g, r: fl.choose_refs(ft, N, g, r)),
+    at, few, need = jax.vmap(gather)(before, after, mover, arrive, refs, now, delay)
+    choose = jax.vmap(lambda g, r: fl.choose_refs(ft, N, g, r))
+    B = need.shape[0]
+
+    def some(size):
+        # Only the trials whose movers reach a level without a reference choose one: a few
+        # per event, gathered so that the (movers, N) search runs for them alone.
+        def run(few, refs):
+            pick = fl.first(need, size)
+            k = jnp.minimum(pick, B - 1)
+            new = choose(jax.tree.map(lambda x: x[k], few), refs[k])
+            return refs.at[pick].set(new, mode="drop")
+        return run
+
+    branches = [some(size) for size in REFS if size < B] + [choose]
+    tier = sum((need.sum() > size).astype(jnp.int32) for size in REFS if size < B)
+    refs = jax.lax.cond(need.any(), lambda g, r: jax.lax.switch(tier, branches, g, r),
                         lambda g, r: r, few, refs)
 
-    def land(at, few, refs, arrive):
+    def land(at, few, refs, arrive, now):
         got, missing = fl.arrivals(ft, N, few, refs, arrive[jnp.minimum(at, n - 1)])
-        return arrive.at[at].set(got, mode="drop"), missing
+        latest = jnp.where(few.mover, got - now, 0.0).max(initial=0.0)
+        return arrive.at[at].set(got, mode="drop"), missing, latest
 
-    arrive, missing = jax.vmap(land)(at, few, refs, arrive)
-    return refs, arrive, missing
+    arrive, missing, latest = jax.vmap(land)(at, few, refs, arrive, now)
+    return refs, arrive, missing, latest
 
 
 def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, phase,
@@ -140,16 +165,16 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         closed = _close(tables, grid, c, now, now)
         grids, out = advance_batch(tables, c.grids, known)
         where = jax.vmap(lambda g: fl.positions(ft, n, g, tables.leaf_pos))(grids)
-        legs = jax.vmap(lambda *a: fl.legs(ft, N, *a))(c.where, where, c.arrive, c.refs,
-                                                        now, delay)
-        # Most events move one or two UAVs: their legs are gathered into a few slots (all n
-        # only when some trial of the batch moves more), so the flights cost little.
-        most = legs.mover.sum(axis=1).max()
-        refs, arrive, missing = jax.lax.cond(
-            most <= FEW, lambda: _fly(ft, N, legs, c.refs, c.arrive, FEW),
-            lambda: _fly(ft, N, legs, c.refs, c.arrive, n))
+        mover = jax.vmap(fl.movers)(c.where, where)
+        # Most events move one or two UAVs: they are gathered into a few slots (all n only
+        # when some trial of the batch moves more) before their legs are worked out.
+        most = mover.sum(axis=1).max()
+        refs, arrive, missing, latest = jax.lax.switch(
+            sum((most > size).astype(jnp.int32) for size in FEW),
+            [lambda size=size: _fly(ft, N, c.where, where, mover, c.arrive, c.refs, now, delay,
+                                    size) for size in FEW + (n,)])
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
-                                refs, missing, legs.mover)
+                                refs, missing, latest)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         return jax.tree.map(pick, new, c)
 
