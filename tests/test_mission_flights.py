@@ -218,3 +218,49 @@ def test_the_report_of_sorties_leads_with_the_sortie():
     cells = {row[0]: row[1] for row in mission_table(mission).rows}
     assert cells["full coverage kept to the end"] == "0.7500"
     assert cells["recovery time p50 / p95 (s)"] == "19.50 / 35.25"
+
+
+def test_first_is_nonzero_without_its_scatter():
+    import jax.numpy as jnp
+
+    from mcres.engine.flight import first
+
+    rng = np.random.default_rng(3)
+    for p in (0.0, 0.02, 0.3, 1.0):
+        for n in (1, 7, 153):
+            mask = rng.random(n) < p
+            for size in (1, 4, 8, 9, n):
+                want = np.asarray(jnp.nonzero(mask, size=size, fill_value=n)[0])
+                np.testing.assert_array_equal(np.asarray(first(jnp.asarray(mask), size)), want)
+
+
+def test_the_slot_tiers_change_no_result(timed_uh):
+    """Each event's movers, and the trials that search a level reference, are gathered into
+    slots in tiers (the whole fleet or batch beyond the last): any tiers give the same
+    sorties, arrivals and references included, as the slots-free program."""
+    import functools
+
+    import jax
+    import jax.numpy as jnp
+
+    from mcres.engine.mission_timed import timed_sorties
+
+    model, _, flights = timed_uh
+    n, duration, trials = model.packing.n_leaves, 3600.0, 40
+    rng = np.random.default_rng(5)
+    life = rng.exponential(1500.0, size=(trials, n)).astype(np.float32)
+    life[:8, :6] = 0.0
+    life[8, 10:40] = (1000 + 3 * np.arange(30)).astype(np.float32)  # movers still flying
+    times = jnp.asarray(np.where(life <= duration, life, np.inf).astype(np.float32))
+    grid = jnp.asarray(np.linspace(0.0, duration, 97, dtype=np.float32))
+    phase = jnp.asarray(rng.integers(0, GRID, size=trials).astype(np.int32))
+
+    def run(**tiers):
+        program = jax.jit(functools.partial(timed_sorties, **tiers))
+        return jax.tree.leaves(jax.device_get(
+            program(model.tables, flights, times, jnp.float32(duration), grid, phase)))
+
+    plain = run(slots=(), searches=())
+    for tiers in ({}, {"slots": (1,), "searches": (1, 4)}):
+        for want, got in zip(plain, run(**tiers), strict=True):
+            np.testing.assert_array_equal(got, want)

@@ -93,16 +93,18 @@ def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, latest) ->
 #: Mover slots of an event's flights, in tiers (see ``event`` in :func:`timed_sorties`):
 #: a batch's busiest trial moves 2 to 4 UAVs at most events.
 FEW = (4, 8)
-#: Trial slots of an event's reference search, in tiers (see ``_fly``): half of the events
-#: that need one need it for at most 10 of a batch's 512 trials, 95 % for at most 100.
+#: Trial slots of an event's reference search, in tiers (see ``_fly``): in uh_sortie_flights,
+#: half of the events that need one need it for at most 10 of a batch's 512 trials, 95 %
+#: for at most 94.
 REFS = (16, 128)
 
 
 def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, delay,
-         slots: int):
+         slots: int, searches: tuple = REFS):
     """A batch's flights from planned positions ``before`` to ``after`` (the ``mover`` mask),
     the movers of each trial gathered into ``slots`` slots first: the new references and
-    arrivals, whether a class was missing, and each trial's latest arrival after ``now``."""
+    arrivals, whether a class was missing, and each trial's latest arrival after ``now``.
+    ``searches``: the tiers of trial slots for the reference search."""
     n = arrive.shape[1]
 
     def gather(before, after, mover, arrive, refs, now, delay):
@@ -128,8 +130,10 @@ def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, d
             return refs.at[pick].set(new, mode="drop")
         return run
 
-    branches = [some(size) for size in REFS if size < B] + [choose]
-    tier = sum((need.sum() > size).astype(jnp.int32) for size in REFS if size < B)
+    # With all n slots (rare) the search runs for the whole batch: fewer programs to compile.
+    tiers = [size for size in searches if size < B and slots < n]
+    branches = [some(size) for size in tiers] + [choose]
+    tier = sum((need.sum() > size).astype(jnp.int32) for size in tiers)
     refs = jax.lax.cond(need.any(), lambda g, r: jax.lax.switch(tier, branches, g, r),
                         lambda g, r: r, few, refs)
 
@@ -143,10 +147,11 @@ def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, d
 
 
 def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, phase,
-                  delay=None):
+                  delay=None, *, slots: tuple = FEW, searches: tuple = REFS):
     """:func:`mcres.engine.mission.sorties` with flights; ``phase`` (B,) level 1's phase
     index at ``t = 0`` per trial, ``delay`` (B, n) an optional break-off delay (s) per UAV
-    added to every event time (0: none)."""
+    added to every event time (0: none). ``slots`` and ``searches``: the tiers of mover and
+    trial slots (:data:`FEW`, :data:`REFS`); they change no result."""
     n, total, L = tables.n, tables.total_weight, tables.levels
     top = total * 2 ** (L - 1)
     N = ft.table.shape[1]
@@ -170,9 +175,9 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         # when some trial of the batch moves more) before their legs are worked out.
         most = mover.sum(axis=1).max()
         refs, arrive, missing, latest = jax.lax.switch(
-            sum((most > size).astype(jnp.int32) for size in FEW),
+            sum((most > size).astype(jnp.int32) for size in slots),
             [lambda size=size: _fly(ft, N, c.where, where, mover, c.arrive, c.refs, now, delay,
-                                    size) for size in FEW + (n,)])
+                                    size, searches) for size in slots + (n,)])
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
                                 refs, missing, latest)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
