@@ -12,6 +12,14 @@ from mcres.sim.model import Model
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
+GRID = 72  # a coarse phase grid keeps the arrival tables quick to build
+
+
+def coarse(config, **transitions):
+    """``config`` on the coarse phase grid ``GRID`` (and any other ``transitions:`` fields)."""
+    t = config.transitions.model_copy(update={"phase_grid": GRID, **transitions})
+    return config.model_copy(update={"transitions": t})
+
 
 #: JAX's persistent compilation cache takes a file lock around each entry only when it has a
 #: size limit; the test session's xdist workers (and their subprocesses) share one cache, so

@@ -8,8 +8,7 @@ import threading
 
 import jax
 import numpy as np
-from conftest import CONFIGS
-from test_time_to_answer import GRID, coarse
+from conftest import CONFIGS, GRID, coarse
 
 from mcres.sim.model import Model
 from mcres.sim.simulator import Simulator

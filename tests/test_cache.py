@@ -6,17 +6,11 @@ import sys
 
 import numpy as np
 import yaml
+from conftest import coarse
 
 from mcres.sim.model import Model
 from mcres.sim.simulator import Simulator
 from mcres.transits.classes import ClassTables
-
-GRID = 72  # a coarse phase grid keeps the arrival tables quick to build
-
-
-def coarse(config, **transitions):
-    t = config.transitions.model_copy(update={"phase_grid": GRID, **transitions})
-    return config.model_copy(update={"transitions": t})
 
 
 def totals(acc):

@@ -4,19 +4,13 @@ Speed itself is measured by ``mcres bench --main-job``, never here; these tests 
 shapes that keep compiles down to the same outputs (the report's: test_report_speed.py).
 """
 
+from conftest import GRID, coarse
 from test_transitions import engine_rows, with_transitions
 
 import mcres
 from mcres.outputs import figures
 from mcres.sim.model import Model
 from mcres.transits.classes import VIEW_ROWS, ClassTables, offset_width
-
-GRID = 72  # a coarse phase grid keeps the arrival tables quick to build
-
-
-def coarse(config):
-    t = config.transitions.model_copy(update={"phase_grid": GRID})
-    return config.model_copy(update={"transitions": t})
 
 
 def test_the_arrival_view_is_sized_from_the_config(uh_config):
