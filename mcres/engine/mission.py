@@ -22,11 +22,12 @@ event's recovery time (its latest arrival minus its time) is recorded.
 
 from __future__ import annotations
 
-from functools import partial
+from functools import cache, partial
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh, PartitionSpec
 
 from . import flight as fl
 from .failures import FailureTables, failure_phase_index
@@ -199,3 +200,16 @@ def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.A
     split = lambda x: x.reshape((size // step, step) + x.shape[1:])  # noqa: E731
     out = jax.lax.map(one_batch, (split(times), split(phases)))
     return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)
+
+
+@cache
+def sorties_on(mesh: Mesh, fail: Callable, random_phase: bool = False):
+    """:func:`run_sorties` over the devices of a 1-D ``mesh`` (axis ``"trials"``), with the
+    same arguments: ``index`` split across them, the rest on every one. Each device runs
+    the function as written on its slice (``shard_map``), so the values are one device's;
+    one program for all, compiled once, where a call per device compiled it once per
+    device (7 s each for uh_sortie_flights on the 2-core VM)."""
+    P = PartitionSpec
+    body = partial(run_sorties, fail=fail, random_phase=random_phase)
+    return jax.jit(jax.shard_map(body, mesh=mesh, in_specs=(P(),) * 4 + (P("trials"),) + (P(),) * 5,
+                                 out_specs=P("trials"), check_vma=False))

@@ -16,9 +16,11 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from ..engine.failures import build_failure_tables, sampler
-from ..engine.mission import run_sorties
+from ..engine.mission import sorties_on
 from ..engine.tables import Tables
 from .model import Model
 from .radio_mc import fold_sortie_radio, sortie_program, sortie_radio_summary
@@ -179,28 +181,37 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     random_phase = flights is not None and model.motion.failure_phase is None
     top = tables.total_weight * 2 ** (tables.levels - 1)
     size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))
-    # Each local device (one per core on CPU) runs its own slice of a chunk: one program per
-    # device, dispatched before any is waited for. A slice's trials keep their indices, so
-    # the device count changes no result.
+    # Each local device (one per core on CPU) runs its own slice of a chunk, dispatched
+    # before any is waited for. A slice's trials keep their indices, so the device count
+    # changes no result.
     devices = jax.local_devices()
     parts = math.gcd(size, len(devices))
-    args = [jax.device_put((tables, ftables, params[0], jax.random.key(seed),
-                            jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
-                            jnp.asarray(totals.grid), flights, jnp.int32(phase)), d)
-            for d in devices[:parts]]
-    heard = sortie_program(model, config.comms) if radio else None
+    shared = (tables, ftables, params[0], jax.random.key(seed), jnp.float32(mission.duration_s),
+              jnp.float32(mission.mtbf_s), jnp.asarray(totals.grid))
+    if radio:
+        heard = sortie_program(model, config.comms)
+        args = [jax.device_put(shared, d) for d in devices[:parts]]
+
+        def launch(start):
+            outs = []
+            for k, arg in enumerate(args):
+                first = start + k * size // parts
+                index = jax.device_put(np.arange(first, first + size // parts, dtype=np.int32),
+                                       devices[k])
+                outs.append(heard(*arg[:4], index, *arg[4:], fail=fail))
+            return outs
+    else:
+        mesh = Mesh(np.asarray(devices[:parts]), ("trials",))
+        program = sorties_on(mesh, fail, random_phase)
+        arg = jax.device_put(shared + (flights, jnp.int32(phase)), NamedSharding(mesh, P()))
+        split = NamedSharding(mesh, P("trials"))
+
+        def launch(start):
+            index = jax.device_put(np.arange(start, start + size, dtype=np.int32), split)
+            return [program(*arg[:4], index, *arg[4:])]
     t0 = time.perf_counter()
     for start in range(0, trials, size):
-        outs = []
-        for k, (tab, ft, par, key, duration, mtbf, grid, fly, ph) in enumerate(args):
-            first = start + k * size // parts
-            index = jax.device_put(np.arange(first, first + size // parts, dtype=np.int32),
-                                   devices[k])
-            if radio:
-                outs.append(heard(tab, ft, par, key, index, duration, mtbf, grid, fail=fail))
-            else:
-                outs.append(run_sorties(tab, ft, par, key, index, duration, mtbf, grid, fly, ph,
-                                        fail=fail, random_phase=random_phase))
+        outs = launch(start)
         rows = {name: np.concatenate([np.asarray(part) for part in parts_])
                 for name, parts_ in zip(outs[0]._fields, zip(*jax.device_get(outs)))}
         if "compile" not in totals.timings:
