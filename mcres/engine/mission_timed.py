@@ -99,6 +99,11 @@ FEW = (4, 8)
 REFS = (16, 128)
 
 
+def _tier(count, sizes: tuple):
+    """Which of the ascending slot ``sizes`` holds ``count`` (``len(sizes)``: none does)."""
+    return sum((count > size).astype(jnp.int32) for size in sizes)
+
+
 def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, delay,
          slots: int, searches: tuple = REFS):
     """A batch's flights from planned positions ``before`` to ``after`` (the ``mover`` mask),
@@ -112,7 +117,7 @@ def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, d
         few = lambda x: x[jnp.minimum(at, n - 1)]  # noqa: E731
         g = fl.legs(ft, N, jax.tree.map(few, before), jax.tree.map(few, after), few(arrive),
                     refs, now, few(delay))
-        g = g._replace(mover=g.mover & (at < n))
+        g = g._replace(mover=at < n)  # the slots past the movers' count: fill
         need = (g.mover & (refs[jnp.clip(g.to - 1, 0, refs.shape[0] - 1)] < 0)).any()
         return at, g, need
 
@@ -133,8 +138,8 @@ def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, d
     # With all n slots (rare) the search runs for the whole batch: fewer programs to compile.
     tiers = [size for size in searches if size < B and slots < n]
     branches = [some(size) for size in tiers] + [choose]
-    tier = sum((need.sum() > size).astype(jnp.int32) for size in tiers)
-    refs = jax.lax.cond(need.any(), lambda g, r: jax.lax.switch(tier, branches, g, r),
+    refs = jax.lax.cond(need.any(),
+                        lambda g, r: jax.lax.switch(_tier(need.sum(), tiers), branches, g, r),
                         lambda g, r: r, few, refs)
 
     def land(at, few, refs, arrive, now):
@@ -175,7 +180,7 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         # when some trial of the batch moves more) before their legs are worked out.
         most = mover.sum(axis=1).max()
         refs, arrive, missing, latest = jax.lax.switch(
-            sum((most > size).astype(jnp.int32) for size in slots),
+            _tier(most, slots),
             [lambda size=size: _fly(ft, N, c.where, where, mover, c.arrive, c.refs, now, delay,
                                     size, searches) for size in slots + (n,)])
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,

@@ -430,8 +430,6 @@ def likely_classes(levels: int, most: int, rows: int) -> np.ndarray:
     return np.asarray(out[: max(most // rows, 0)], np.int64)
 
 
-
-
 @functools.cache
 def _arrival_code() -> str:
     """A digest of the modules a row's values come from: a change to the arrival search or
