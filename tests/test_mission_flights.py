@@ -236,8 +236,9 @@ def test_first_is_nonzero_without_its_scatter():
 
 def test_the_slot_tiers_change_no_result(timed_uh):
     """Each event's movers, and the trials that search a level reference, are gathered into
-    slots in tiers (the whole fleet or batch beyond the last): any tiers give the same
-    sorties, arrivals and references included, as the slots-free program."""
+    slots in tiers (a slot per cell or the whole batch beyond the last), and levels 3 and up
+    run for the trials that need them, a few at a time: any tiers give the same sorties,
+    arrivals and references included, as the slots-free program."""
     import functools
 
     import jax
@@ -260,7 +261,88 @@ def test_the_slot_tiers_change_no_result(timed_uh):
         return jax.tree.leaves(jax.device_get(
             program(model.tables, flights, times, jnp.float32(duration), grid, phase)))
 
-    plain = run(slots=(), searches=())
-    for tiers in ({}, {"slots": (1,), "searches": (1, 4)}):
+    plain = run(slots=(), searches=(), upper=None)
+    for tiers in ({}, {"slots": (1,), "searches": (1, 4)}, {"upper": 3}):
         for want, got in zip(plain, run(**tiers), strict=True):
             np.testing.assert_array_equal(got, want)
+
+
+def test_earliest_arrivals_per_cell_are_the_leaves_own(timed_uh):
+    """The interval's losses, the samples and the settling time, worked out per level-2 cell
+    (flight.earliest), against the same sums leaf by leaf over random planned states and
+    arrivals (UAVs in flight, levels without UAVs, leaves without any)."""
+    import jax.numpy as jnp
+
+    from mcres.engine import flight as fl
+
+    model, _, _ = timed_uh
+    tables, n, L = model.tables, model.packing.n_leaves, model.packing.levels
+    pos = np.asarray(tables.leaf_pos)
+    w = np.asarray(tables.weight).ravel()[pos].astype(np.float64)
+    steps = fl.steps(L)
+    rng = np.random.default_rng(8)
+    for trial in range(20):
+        ids = rng.permutation(n)
+        grids = [np.full(np.asarray(e).shape, -1, np.int32) for e in tables.exists]
+        leaf = grids[0].reshape(-1)
+        keep = rng.random(n) < rng.uniform(0.2, 0.9)
+        leaf[pos[keep]] = np.arange(n)[keep]
+        free = iter(ids[~keep[ids]])
+        for g in grids[1:]:
+            flat = g.reshape(-1)
+            for c in np.flatnonzero(rng.random(flat.size) < 0.3):
+                flat[c] = next(free, -1)
+        arrive = np.where(rng.random(n) < 0.5, rng.uniform(0, 900, n), 0.0).astype(np.float32)
+        E = np.full((L, n), np.inf)  # E_l over the deployed leaves, leaf by leaf
+        for lv, g in enumerate(grids, start=1):
+            occ = g.reshape(-1)[pos % g.size]
+            here = np.where(occ >= 0, 0.0 if lv == 1 else arrive[np.clip(occ, 0, n - 1)], np.inf)
+            E[lv - 1:] = np.minimum(E[lv - 1:], here)
+        got = fl.earliest(tables, [jnp.asarray(g) for g in grids], jnp.asarray(arrive))
+        t0, t1 = float(rng.uniform(0, 300)), float(rng.uniform(300, 1200))
+        late = (w * np.minimum(t1 - t0, np.maximum(0.0, E - t0))).sum(axis=1)
+        cov_s, qual_s = fl.interval(tables, got, jnp.float32(t0), jnp.float32(t1))
+        assert float(cov_s) == pytest.approx(late[-1], rel=1e-6)
+        assert float(qual_s) == pytest.approx(np.dot(steps, late), rel=1e-6)
+        for at in (0.0, t0, t1, 2000.0):
+            cov = (w * (E <= at)).sum(axis=1)
+            want = (int(cov[-1]), int(np.dot(steps, cov)))
+            assert tuple(int(x) for x in fl.sample(tables, got, jnp.float32(at))) == want
+        assert float(fl.settle(got)) == np.where(np.isfinite(E), E, 0.0).max()
+
+
+def test_the_movers_are_the_new_occupants_above_level_1(timed_uh):
+    """flight.moved (the cells whose occupant changed) names exactly the UAVs whose planned
+    level or cell an event changed, over random sorties' events."""
+    import jax
+    import jax.numpy as jnp
+
+    from mcres.engine import flight as fl
+    from mcres.engine.rules import _start
+    from mcres.engine.state import advance_batch
+
+    model, _, ft = timed_uh
+    tables, n = model.tables, model.packing.n_leaves
+    rng = np.random.default_rng(2)
+    trials = 64
+    grids = jax.vmap(lambda _: _start(tables, jnp.zeros(n, bool)))(jnp.arange(trials))
+    known = np.zeros((trials, n), bool)
+    step = jax.jit(lambda g, k: advance_batch(tables, g, k)[0])
+    where = jax.jit(jax.vmap(lambda g: fl.positions(ft, n, g, tables.leaf_pos)))
+    moved = jax.jit(jax.vmap(fl.moved))
+    seen = 0
+    for event in range(40):
+        for t in range(trials):
+            alive = np.flatnonzero(~known[t])
+            known[t, rng.choice(alive, size=min(len(alive), int(rng.integers(1, 4))),
+                                replace=False)] = True
+        after = step(grids, jnp.asarray(known))
+        want = np.asarray(jax.vmap(fl.movers)(where(grids), where(after)))
+        got = np.asarray(moved(grids, after))
+        for t in range(trials):
+            ids = sorted(got[t][got[t] >= 0].tolist())
+            assert ids == np.flatnonzero(want[t]).tolist(), (event, t)
+            seen += len(ids)
+        grids = after
+    assert seen > 500
+

@@ -91,6 +91,29 @@ def first(mask: jax.Array, size: int) -> jax.Array:
         axis=1, dtype=jnp.int32)
 
 
+def cells_above(ft: FlightTables):
+    """Per cell of levels 2..L (their flat quad-order grids, concatenated): its level and
+    centre (half leaf sides)."""
+    sizes = [g.size for g in ft.cell_x[1:]]
+    level = jnp.concatenate([jnp.full(size, lv, jnp.int32) for lv, size in enumerate(sizes, 2)])
+    return (level, jnp.concatenate([g.ravel() for g in ft.cell_x[1:]]),
+            jnp.concatenate([g.ravel() for g in ft.cell_y[1:]]))
+
+
+def moved(before: list, after: list) -> jax.Array:
+    """Per cell of levels 2..L (as :func:`cells_above`): the UAV the rules sent there
+    between the grids ``before`` and ``after``, -1 where none.
+
+    The rules move a UAV only up, onto a cell (level 1's UAVs never change cell), so the
+    movers are exactly the new occupants of the cells above level 1 whose occupant changed:
+    found over those cells, where a UAV's planned position scattered over its id took
+    three scatters per level at every event.
+    """
+    old = jnp.concatenate([g.ravel() for g in before[1:]]).astype(jnp.int32)
+    new = jnp.concatenate([g.ravel() for g in after[1:]]).astype(jnp.int32)
+    return jnp.where((new >= 0) & (new != old), new, -1)
+
+
 class Legs(NamedTuple):
     """One trial's movers at one event (per UAV; non-movers masked)."""
 
@@ -151,33 +174,41 @@ def arrivals(ft: FlightTables, N: int, g: Legs, refs, arrive):
     return jnp.where(g.mover, g.brk + tau, arrive), (g.mover & (g.cls < 0)).any()
 
 
-def earliest(tables: Tables, grids: list, arrive) -> list:
-    """Per level ``l``, per UAV's leaf (its leaf ``u``, in id order): ``E_l(u)``, the
-    earliest arrival of a UAV planned over the leaf at a level ``<= l`` (+inf: none).
+class Earliest(NamedTuple):
+    """When a state's leaves are covered, per level-2 cell (flat quad order): see
+    :func:`earliest`."""
 
-    Flat (n,) vectors over the deployed leaves, not the quad-order leaf grid: the grid's
-    tiny trailing axes made this the event loop's largest cost (CHANGELOG). In quad order a
-    leaf's ancestor at level ``l`` is its flat leaf-grid index modulo that level's grid
-    size (the finer quadrants are the leading axes), so each level is two gathers of n.
+    base: jax.Array  # int32 weight of the leaves with a level-1 UAV (covered from t = 0)
+    holes: jax.Array  # (C2,) int32 weight of each cell's other deployed leaves
+    some: jax.Array  # (C2,) bool, the cell has such a leaf
+    best: list  # per level l: (C2,) float32 E_l of the cell's holes (+inf: none)
+
+
+def earliest(tables: Tables, grids: list, arrive) -> Earliest:
+    """``E_l(j)``, the earliest arrival of a UAV planned over leaf ``j`` at a level ``<= l``
+    (+inf: none), for every level and leaf, as few numbers as it takes.
+
+    A leaf with a level-1 UAV is covered from t = 0 (nobody moves to level 1). The others
+    of a level-2 cell (its holes) have the same UAVs above them, so one ``E_l`` per level-2
+    cell serves them all, with their weight: a level's arrivals reach the level-2 cells as
+    a broadcast (over flat grids in quad order a cell's descendants are the indices equal
+    to its own modulo its level's grid size: the finer quadrants are the leading axes),
+    where leaf by leaf took two gathers of n per level at every event.
     """
     n = tables.n
-    pos = tables.leaf_pos
-    out, best = [], None
-    for lv, g in enumerate(grids, start=1):
-        flat = g.ravel()
-        occupant = flat[pos % flat.shape[0]].astype(jnp.int32)
-        if lv == 1:  # nobody moves to level 1: its UAVs have been there from t = 0
-            here = jnp.where(occupant >= 0, 0.0, jnp.inf)
-        else:
-            here = jnp.where(occupant >= 0, arrive[jnp.clip(occupant, 0, n - 1)], jnp.inf)
-        best = here if best is None else jnp.minimum(best, here)
-        out.append(best)
-    return out
-
-
-def _leaf_weights(tables: Tables):
-    """Each deployed leaf's weight, in UAV id order (the leaves of :func:`earliest`)."""
-    return tables.weight.ravel()[tables.leaf_pos]
+    leaf = grids[0].ravel() >= 0
+    w = jnp.where(tables.exists[0].ravel(), tables.weight.ravel(), 0)
+    cells = grids[1].size
+    hole = tables.exists[0].ravel() & ~leaf
+    best = [jnp.full(cells, jnp.inf, jnp.float32)]
+    for g in grids[1:]:
+        ids = g.ravel().astype(jnp.int32)
+        a = jnp.where(ids >= 0, arrive[jnp.clip(ids, 0, n - 1)], jnp.inf)
+        best.append(jnp.minimum(best[-1], jnp.broadcast_to(a, (cells // a.shape[0],) + a.shape)
+                                .ravel()))
+    by_cell = lambda x: x.reshape(-1, cells).sum(axis=0, dtype=jnp.int32)  # noqa: E731
+    return Earliest(jnp.where(leaf, w, 0).sum(dtype=jnp.int32), by_cell(jnp.where(hole, w, 0)),
+                    by_cell(hole) > 0, best)
 
 
 def steps(levels: int) -> list[int]:
@@ -185,22 +216,21 @@ def steps(levels: int) -> list[int]:
     return [2 ** (levels - lv - 1) if lv < levels else 1 for lv in range(1, levels + 1)]
 
 
-def interval(tables: Tables, E: list, t0, t1):
+def interval(tables: Tables, E: Earliest, t0, t1):
     """Lost coverage and quality weight integrated over ``[t0, t1)`` (weight x s)."""
     span = (t1 - t0).astype(jnp.float32)
-    w = _leaf_weights(tables).astype(jnp.float32)
-    late = [(w * jnp.minimum(span, jnp.maximum(0.0, e - t0))).sum() for e in E]
+    w = E.holes.astype(jnp.float32)
+    late = [(w * jnp.minimum(span, jnp.maximum(0.0, e - t0))).sum() for e in E.best]
     quality = sum(d * x for d, x in zip(steps(tables.levels), late))
     return late[-1], quality
 
 
-def sample(tables: Tables, E: list, at):
-    """Covered and quality weight (int32) at time ``at``."""
-    w = _leaf_weights(tables)
-    cov = [(w * (e <= at)).sum(dtype=jnp.int32) for e in E]
+def sample(tables: Tables, E: Earliest, at):
+    """Covered and quality weight (int32) at time ``at`` (>= 0)."""
+    cov = [E.base + jnp.where(e <= at, E.holes, 0).sum(dtype=jnp.int32) for e in E.best]
     return cov[-1], sum(d * c for d, c in zip(steps(tables.levels), cov))
 
 
-def settle(E: list):
+def settle(E: Earliest):
     """From when the state is the planned one: the latest finite ``E``."""
-    return jnp.stack([jnp.where(jnp.isfinite(e), e, 0.0).max() for e in E]).max()
+    return jnp.stack([jnp.where(E.some & jnp.isfinite(e), e, 0.0).max() for e in E.best]).max()

@@ -16,7 +16,7 @@ seconds would round.
 Without flight tables transits are instantaneous: a mover is over its new cell at the
 event, so coverage and QoC over time are the planned state's, piecewise constant between
 events. With them (transitions on), every mover's arrival is kept (:mod:`mcres.engine.flight`)
-and the interval between two events is integrated leaf by leaf from the arrivals; each
+and the interval between two events is integrated from the arrivals (per level-2 cell); each
 event's recovery time (its latest arrival minus its time) is recorded.
 """
 
@@ -33,7 +33,7 @@ from . import flight as fl
 from .failures import FailureTables, failure_phase_index
 from .mission_timed import timed_sorties
 from .rules import _start
-from .state import advance_batch
+from .state import UPPER_SLOTS, advance_batch
 from .tables import Tables
 
 #: Salt of the lifetimes' stream inside a trial's key (the t = 0 batch uses the key itself).
@@ -86,7 +86,7 @@ class _Carry(NamedTuple):
 
 def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Array,
             flights: fl.FlightTables | None = None, phase: jax.Array | None = None,
-            delay: jax.Array | None = None) -> Sortie:
+            delay: jax.Array | None = None, upper: int | None = UPPER_SLOTS) -> Sortie:
     """A batch of sorties whose UAVs fail at ``times`` (B, n) (s, +inf: never); ``grid``
     (G,) the times at which coverage and quality are sampled. With ``flights``, movers fly
     (:mod:`mcres.engine.mission_timed`): ``phase`` (B,) is level 1's phase index at
@@ -95,14 +95,15 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
     The event loop is one loop for the batch, as long as its busiest sortie, and a finished
     sortie's steps are masked out. Its rules run a level at a time for the whole batch,
     skipping the levels no sortie of the batch needs (:func:`advance_batch`): most events
-    are one promotion at level 2.
+    are one promotion at level 2, and levels 3 and up run only for the sorties that need
+    them, ``upper`` at a time (None: for the whole batch; the same results).
     """
     n, total = tables.n, tables.total_weight
     top = total * 2 ** (tables.levels - 1)  # quality weight of the fresh fleet
     f32 = jnp.float32
     size = times.shape[0]
     if flights is not None:
-        end = timed_sorties(tables, flights, times, duration, grid, phase, delay)
+        end = timed_sorties(tables, flights, times, duration, grid, phase, delay, upper=upper)
         return Sortie(
             n_failures=(times <= duration).sum(axis=1, dtype=jnp.int32), n_events=end.events,
             lost=end.lost, loss_time=end.loss_time, coverage_s=end.cov_s / total,
@@ -130,7 +131,7 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
         go = pending(c)
         now = jnp.where(c.known, jnp.inf, times).min(axis=1)
         known = c.known | ((times == now[:, None]) & go[:, None])
-        grids, out = advance_batch(tables, c.grids, known)
+        grids, out = advance_batch(tables, c.grids, known, upper)
         new = jax.vmap(record)(c._replace(known=known), now, grids, out)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         return jax.tree.map(pick, new, c)
@@ -165,6 +166,12 @@ def trial_times(key, index, ftables, params, fail, duration, mtbf):
     return keys, jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
 
 
+#: Sorties per event loop (:func:`run_sorties`): on one pinned core, uh_sortie_flights ran
+#: 1,410-1,467 sorties/s in batches of 256 against 1,219-1,306 in batches of 512 (three
+#: interleaved runs each, the same sorties); uh_sortie the same or a little faster.
+SORTIE_BATCH = 256
+
+
 def batch_step(size: int, batch: int) -> int:
     """The largest trial batch of at most ``batch`` (halving) that divides a chunk of ``size``."""
     step = min(batch, size)
@@ -177,7 +184,7 @@ def batch_step(size: int, batch: int) -> int:
 def run_sorties(tables: Tables, ftables: FailureTables, params: dict, key: jax.Array,
                 index: jax.Array, duration: jax.Array, mtbf: jax.Array, grid: jax.Array,
                 flights: fl.FlightTables | None = None, phase: jax.Array | None = None, *,
-                fail: Callable, batch: int = 512, random_phase: bool = False) -> Sortie:
+                fail: Callable, batch: int = SORTIE_BATCH, random_phase: bool = False) -> Sortie:
     """The sorties of trials ``index`` (one chunk), in batches of ``batch`` trials: a batch's
     event loop runs only as long as its own busiest sortie. With ``flights``, level 1's
     phase at ``t = 0`` is drawn per trial as in a plain run (``random_phase``) or is the

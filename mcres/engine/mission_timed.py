@@ -2,10 +2,12 @@
 :func:`mcres.engine.mission.sorties` plus every mover's flight (:mod:`mcres.engine.flight`).
 
 At an event the interval since the last one is closed first, from the state the last event
-left and its arrivals: its lost coverage and quality integrated leaf by leaf, and the
-coverage and quality at the grid times inside it (the planned values from the moment every
-mover has arrived, sampled leaf by leaf before that -- usually no grid time). Then the rules
-run and the movers fly. The last interval is closed at the sortie's end.
+left and its arrivals: its lost coverage and quality integrated (per level-2 cell,
+:func:`mcres.engine.flight.earliest`), and the coverage and quality at the grid times inside
+it (the planned values from the moment every mover has arrived, sampled before that --
+usually no grid time). Then the rules run and the movers fly: the UAVs the rules sent to a
+cell above level 1 (:func:`mcres.engine.flight.moved`). The last interval is closed at the
+sortie's end.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import jax.numpy as jnp
 
 from . import flight as fl
 from .rules import _start
-from .state import advance_batch
+from .state import UPPER_SLOTS, advance_batch
 from .tables import Tables
 
 
@@ -35,7 +37,7 @@ class _Carry(NamedTuple):
     qual_at: jax.Array
     events: jax.Array
     moves: jax.Array
-    where: tuple  # (level, x, y) per UAV, planned
+    where: tuple  # (level, x, y) per UAV, planned (a failed UAV keeps its last: never read)
     arrive: jax.Array  # (n,) float32 when each UAV is over its planned circle
     refs: jax.Array  # (L,) int32 phase reference per level, grid index (-1: none)
     recovery: jax.Array  # (n,) per event, -1 past the last
@@ -45,7 +47,7 @@ class _Carry(NamedTuple):
 def _close(tables: Tables, grid, c: _Carry, t1, grid_end) -> _Carry:
     """Close ``[c.t, t1)`` for a batch: its integrals, and the grid times in
     ``[c.t, grid_end)``: the planned values once every mover has arrived, and before that
-    the values sampled leaf by leaf -- one grid time at most in a flight's span but rarely
+    the values sampled from the arrivals -- one grid time at most in a flight's span but rarely
     (flights take seconds, grid times are minutes apart), so a loop over more runs only when
     some trial of the batch needs it."""
 
@@ -94,7 +96,7 @@ def _record(c: _Carry, now, grids, out, where, arrive, refs, missing, latest) ->
 #: a batch's busiest trial moves 2 to 4 UAVs at most events.
 FEW = (4, 8)
 #: Trial slots of an event's reference search, in tiers (see ``_fly``): in uh_sortie_flights,
-#: half of the events that need one need it for at most 10 of a batch's 512 trials, 95 %
+#: half of the events that need one needed it for at most 10 of a batch's 512 trials, 95 %
 #: for at most 94.
 REFS = (16, 128)
 
@@ -104,24 +106,29 @@ def _tier(count, sizes: tuple):
     return sum((count > size).astype(jnp.int32) for size in sizes)
 
 
-def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, delay,
-         slots: int, searches: tuple = REFS):
-    """A batch's flights from planned positions ``before`` to ``after`` (the ``mover`` mask),
-    the movers of each trial gathered into ``slots`` slots first: the new references and
-    arrivals, whether a class was missing, and each trial's latest arrival after ``now``.
+def _fly(ft: fl.FlightTables, N: int, where, moved, arrive, refs, now, delay, slots: int,
+         searches: tuple = REFS):
+    """A batch's flights: ``moved`` (:func:`mcres.engine.flight.moved`) the UAV sent to each
+    cell above level 1, ``where`` the planned positions before the event; each trial's
+    movers gathered into ``slots`` slots first. The new references, arrivals and planned
+    positions, whether a class was missing, and each trial's latest arrival after ``now``.
     ``searches``: the tiers of trial slots for the reference search."""
-    n = arrive.shape[1]
+    n, cells = arrive.shape[1], moved.shape[1]
+    level, cell_x, cell_y = fl.cells_above(ft)
 
-    def gather(before, after, mover, arrive, refs, now, delay):
-        at = fl.first(mover, slots)
-        few = lambda x: x[jnp.minimum(at, n - 1)]  # noqa: E731
-        g = fl.legs(ft, N, jax.tree.map(few, before), jax.tree.map(few, after), few(arrive),
-                    refs, now, few(delay))
-        g = g._replace(mover=at < n)  # the slots past the movers' count: fill
+    def gather(where, moved, arrive, refs, now, delay):
+        at = fl.first(moved >= 0, slots)  # cells, in cell order; past the movers: cells
+        c = jnp.minimum(at, cells - 1)
+        uav = jnp.where(at < cells, moved[c], n)  # the fill slots' ids: dropped
+        few = lambda x: x[jnp.minimum(uav, n - 1)]  # noqa: E731
+        to = (level[c], cell_x[c], cell_y[c])
+        g = fl.legs(ft, N, jax.tree.map(few, where), to, few(arrive), refs, now, few(delay))
+        g = g._replace(mover=at < cells)
         need = (g.mover & (refs[jnp.clip(g.to - 1, 0, refs.shape[0] - 1)] < 0)).any()
-        return at, g, need
+        where = tuple(w.at[uav].set(t, mode="drop") for w, t in zip(where, to))
+        return uav, g, need, where
 
-    at, few, need = jax.vmap(gather)(before, after, mover, arrive, refs, now, delay)
+    at, few, need, where = jax.vmap(gather)(where, moved, arrive, refs, now, delay)
     choose = jax.vmap(lambda g, r: fl.choose_refs(ft, N, g, r))
     B = need.shape[0]
 
@@ -135,8 +142,8 @@ def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, d
             return refs.at[pick].set(new, mode="drop")
         return run
 
-    # With all n slots (rare) the search runs for the whole batch: fewer programs to compile.
-    tiers = [size for size in searches if size < B and slots < n]
+    # With a slot per cell (rare) the search runs for the whole batch: fewer programs.
+    tiers = [size for size in searches if size < B and slots < cells]
     branches = [some(size) for size in tiers] + [choose]
     refs = jax.lax.cond(need.any(),
                         lambda g, r: jax.lax.switch(_tier(need.sum(), tiers), branches, g, r),
@@ -148,15 +155,17 @@ def _fly(ft: fl.FlightTables, N: int, before, after, mover, arrive, refs, now, d
         return arrive.at[at].set(got, mode="drop"), missing, latest
 
     arrive, missing, latest = jax.vmap(land)(at, few, refs, arrive, now)
-    return refs, arrive, missing, latest
+    return refs, arrive, where, missing, latest
 
 
 def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, phase,
-                  delay=None, *, slots: tuple = FEW, searches: tuple = REFS):
+                  delay=None, *, slots: tuple = FEW, searches: tuple = REFS,
+                  upper: int | None = UPPER_SLOTS):
     """:func:`mcres.engine.mission.sorties` with flights; ``phase`` (B,) level 1's phase
     index at ``t = 0`` per trial, ``delay`` (B, n) an optional break-off delay (s) per UAV
     added to every event time (0: none). ``slots`` and ``searches``: the tiers of mover and
-    trial slots (:data:`FEW`, :data:`REFS`); they change no result."""
+    trial slots (:data:`FEW`, :data:`REFS`), ``upper`` the trials per pass of levels 3 and
+    up (:func:`mcres.engine.state.advance_batch`); they change no result."""
     n, total, L = tables.n, tables.total_weight, tables.levels
     top = total * 2 ** (L - 1)
     N = ft.table.shape[1]
@@ -173,16 +182,15 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         now = jnp.where(c.known, jnp.inf, times).min(axis=1)
         known = c.known | ((times == now[:, None]) & go[:, None])
         closed = _close(tables, grid, c, now, now)
-        grids, out = advance_batch(tables, c.grids, known)
-        where = jax.vmap(lambda g: fl.positions(ft, n, g, tables.leaf_pos))(grids)
-        mover = jax.vmap(fl.movers)(c.where, where)
-        # Most events move one or two UAVs: they are gathered into a few slots (all n only
-        # when some trial of the batch moves more) before their legs are worked out.
-        most = mover.sum(axis=1).max()
-        refs, arrive, missing, latest = jax.lax.switch(
+        grids, out = advance_batch(tables, c.grids, known, upper)
+        moved = jax.vmap(fl.moved)(c.grids, grids)
+        # Most events move one or two UAVs: they are gathered into a few slots (a slot per
+        # cell only when some trial of the batch moves more) before their legs are worked out.
+        most = (moved >= 0).sum(axis=1).max()
+        refs, arrive, where, missing, latest = jax.lax.switch(
             _tier(most, slots),
-            [lambda size=size: _fly(ft, N, c.where, where, mover, c.arrive, c.refs, now, delay,
-                                    size, searches) for size in slots + (n,)])
+            [lambda size=size: _fly(ft, N, c.where, moved, c.arrive, c.refs, now, delay,
+                                    size, searches) for size in slots + (moved.shape[1],)])
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
                                 refs, missing, latest)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..geometry.packing import Packing
+from .flight import first
 from .quadtree import _cover_minima, _spread
 from .rules import Outcome, Trace, _finish, _leaf_levels, _level, _pick, _recover
 from .tables import Tables, quad_order
@@ -68,34 +69,72 @@ def recover_state(tables: Tables, occupant: list, failed: jax.Array,
     return _recover(tables, failed, trace, occupant=grids, promote=_promote_planned)
 
 
-def advance_batch(tables: Tables, occupant: list, failed: jax.Array) -> tuple[list, Outcome]:
+#: Trials gathered per pass of levels 3 and up in a sortie's event (:func:`advance_batch`'s
+#: ``upper``): on one pinned core, 512 UH sorties with transit times ran 5-8 % faster with 32
+#: than with none, 64 or 128 (untimed: 11 %).
+UPPER_SLOTS = 32
+
+
+def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
+                  upper: int | None = None) -> tuple[list, Outcome]:
     """:func:`recover_state` untraced over a batch (grids and ``failed`` with a leading trial
     axis), returning the whole new state (level 1 included) and the outcomes.
 
     A level runs only while a deployed leaf of some trial of the batch is uncovered: the
     rules move UAVs only onto uncovered cells, so once every leaf is covered the levels
     above have nothing to do (as in :func:`mcres.engine.rules.recover_batch`).
+
+    ``upper``: with it, levels 3 and up run only for the trials that still have an uncovered
+    leaf after level 2, gathered ``upper`` at a time: in a sortie's event most trials are
+    covered again at level 2, and a level costs the same for every trial it runs for.
     """
     L = tables.levels
     remove = jax.vmap(functools.partial(remove_failed, tables))
     leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
-    uncovered = lambda grids: (tables.exists[0] & (leaf_levels(grids) == 0)).any()  # noqa: E731
+    open_leaf = lambda grids: (tables.exists[0] & (leaf_levels(grids) == 0)).any(  # noqa: E731
+        axis=tuple(range(1, 1 + tables.exists[0].ndim)))
 
-    def from_level(level: int, grids: list, moves: jax.Array):
-        if level > L:
+    def from_level(level: int, grids: list, moves: jax.Array, last: int = L):
+        if level > last:
             return grids, moves
 
         def run(args):
             grids, moves = args
             grids, counts = jax.vmap(
                 lambda g: _level(tables, g, level, False, promote=_promote_planned))(grids)
-            return from_level(level + 1, grids, moves + jnp.stack(counts, axis=-1))
+            return from_level(level + 1, grids, moves + jnp.stack(counts, axis=-1), last)
 
-        return jax.lax.cond(uncovered(grids), run, lambda args: args, (grids, moves))
+        return jax.lax.cond(open_leaf(grids).any(), run, lambda args: args, (grids, moves))
 
     grids = remove(list(occupant), failed)
-    grids, moves = from_level(2, grids, jnp.zeros((failed.shape[0], 3), jnp.int32))
+    size = failed.shape[0]
+    moves = jnp.zeros((size, 3), jnp.int32)
+    if upper is None or L < 3 or upper >= size:
+        grids, moves = from_level(2, grids, moves)
+    else:
+        grids, moves = from_level(2, grids, moves, last=2)
+        grids, moves = _upper(grids, moves, open_leaf(grids), upper,
+                              lambda g, m: from_level(3, g, m))
     return grids, jax.vmap(functools.partial(_finish, tables))(failed, grids, moves)
+
+
+def _upper(grids: list, moves, need, upper: int, levels):
+    """``levels`` (the rules from level 3 on, over a batch) for the trials ``need`` only,
+    ``upper`` of them at a time: gathered, run, put back."""
+    size = need.shape[0]
+
+    def step(carry):
+        grids, moves, done = carry
+        take = first(need & ~done, upper)  # past the trials left: size, dropped
+        k = jnp.minimum(take, size - 1)
+        sub, more = levels([g[k] for g in grids], jnp.zeros((upper, 3), jnp.int32))
+        grids = [g.at[take].set(x, mode="drop") for g, x in zip(grids, sub)]
+        return (grids, moves.at[take].add(more, mode="drop"),
+                done.at[take].set(True, mode="drop"))
+
+    grids, moves, _ = jax.lax.while_loop(lambda c: (need & ~c[2]).any(), step,
+                                         (grids, moves, jnp.zeros(size, bool)))
+    return grids, moves
 
 
 def state_grids(packing: Packing, tables: Tables, level, cell) -> list[np.ndarray]:
