@@ -106,8 +106,7 @@ def moved(before: list, after: list) -> jax.Array:
 
     The rules move a UAV only up, onto a cell (level 1's UAVs never change cell), so the
     movers are exactly the new occupants of the cells above level 1 whose occupant changed:
-    found over those cells, where a UAV's planned position scattered over its id took
-    three scatters per level at every event.
+    a comparison over those cells, with no scatter of every UAV's planned position.
     """
     old = jnp.concatenate([g.ravel() for g in before[1:]]).astype(jnp.int32)
     new = jnp.concatenate([g.ravel() for g in after[1:]]).astype(jnp.int32)
@@ -192,8 +191,8 @@ def earliest(tables: Tables, grids: list, arrive) -> Earliest:
     of a level-2 cell (its holes) have the same UAVs above them, so one ``E_l`` per level-2
     cell serves them all, with their weight: a level's arrivals reach the level-2 cells as
     a broadcast (over flat grids in quad order a cell's descendants are the indices equal
-    to its own modulo its level's grid size: the finer quadrants are the leading axes),
-    where leaf by leaf took two gathers of n per level at every event.
+    to its own modulo its level's grid size: the finer quadrants are the leading axes), with
+    one lookup per cell above level 1 and none per leaf.
     """
     n = tables.n
     leaf = grids[0].ravel() >= 0

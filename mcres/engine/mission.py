@@ -166,9 +166,9 @@ def trial_times(key, index, ftables, params, fail, duration, mtbf):
     return keys, jax.vmap(failure_times, in_axes=(0, 0, None, None))(keys, first, duration, mtbf)
 
 
-#: Sorties per event loop (:func:`run_sorties`): on one pinned core, uh_sortie_flights ran
-#: 1,410-1,467 sorties/s in batches of 256 against 1,219-1,306 in batches of 512 (three
-#: interleaved runs each, the same sorties); uh_sortie the same or a little faster.
+#: Sorties per event loop (:func:`run_sorties`): a loop runs as long as its busiest sortie,
+#: each step over every level some sortie of it needs; of 128, 256, 512 and 1,024, 128 and
+#: 256 measured fastest (CHANGELOG).
 SORTIE_BATCH = 256
 
 

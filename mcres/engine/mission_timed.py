@@ -106,15 +106,16 @@ def _tier(count, sizes: tuple):
     return sum((count > size).astype(jnp.int32) for size in sizes)
 
 
-def _fly(ft: fl.FlightTables, N: int, where, moved, arrive, refs, now, delay, slots: int,
-         searches: tuple = REFS):
+def _fly(ft: fl.FlightTables, N: int, above, where, moved, arrive, refs, now, delay,
+         slots: int, searches: tuple = REFS):
     """A batch's flights: ``moved`` (:func:`mcres.engine.flight.moved`) the UAV sent to each
-    cell above level 1, ``where`` the planned positions before the event; each trial's
-    movers gathered into ``slots`` slots first. The new references, arrivals and planned
-    positions, whether a class was missing, and each trial's latest arrival after ``now``.
-    ``searches``: the tiers of trial slots for the reference search."""
+    cell above level 1 (``above``: those cells' :func:`mcres.engine.flight.cells_above`),
+    ``where`` the planned positions before the event; each trial's movers gathered into
+    ``slots`` slots first. The new references, arrivals and planned positions, whether a
+    class was missing, and each trial's latest arrival after ``now``. ``searches``: the
+    tiers of trial slots for the reference search."""
     n, cells = arrive.shape[1], moved.shape[1]
-    level, cell_x, cell_y = fl.cells_above(ft)
+    level, cell_x, cell_y = above
 
     def gather(where, moved, arrive, refs, now, delay):
         at = fl.first(moved >= 0, slots)  # cells, in cell order; past the movers: cells
@@ -173,6 +174,7 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
     size = times.shape[0]
     if delay is None:
         delay = jnp.zeros(times.shape, f32)
+    above = fl.cells_above(ft)  # once, outside the event loop
 
     def pending(c):
         return (~c.known & (times <= duration)).any(axis=1)
@@ -189,8 +191,8 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         most = (moved >= 0).sum(axis=1).max()
         refs, arrive, where, missing, latest = jax.lax.switch(
             _tier(most, slots),
-            [lambda size=size: _fly(ft, N, c.where, moved, c.arrive, c.refs, now, delay,
-                                    size, searches) for size in slots + (moved.shape[1],)])
+            [lambda size=size: _fly(ft, N, above, c.where, moved, c.arrive, c.refs, now,
+                                    delay, size, searches) for size in slots + (moved.shape[1],)])
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
                                 refs, missing, latest)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731

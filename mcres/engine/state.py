@@ -70,8 +70,8 @@ def recover_state(tables: Tables, occupant: list, failed: jax.Array,
 
 
 #: Trials gathered per pass of levels 3 and up in a sortie's event (:func:`advance_batch`'s
-#: ``upper``): on one pinned core, 512 UH sorties with transit times ran 5-8 % faster with 32
-#: than with none, 64 or 128 (untimed: 11 %).
+#: ``upper``): few of a batch need them at an event, and a pass costs the same for every
+#: trial in it; 32 was the fastest measured (CHANGELOG).
 UPPER_SLOTS = 32
 
 
