@@ -2,6 +2,7 @@
 and the import-free start-up of the command line."""
 
 import ast
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -146,6 +147,26 @@ def test_the_command_line_starts_without_jax_scipy_or_matplotlib():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)
     assert done.stdout.strip() == ""
+
+
+def test_the_report_and_a_plain_summary_need_no_scipy_stats():
+    # scipy.stats takes about half a second to import: the report's and a plain summary's
+    # intervals come from scipy.special, and the normal quantile is the same number.
+    code = ("import sys\n"
+            "import mcres.outputs.report, mcres.sim.summary\n"
+            "from mcres.sim.stats import mean_bounds, proportion_ci\n"
+            "print(repr((mean_bounds(30.0, 100.0, 10, 0.975, 0.0, 9.0), proportion_ci(3, 10))))\n"
+            "print('scipy.stats' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    bounds, loaded = done.stdout.strip().splitlines()
+    assert loaded == "False"
+    from scipy import stats
+
+    from mcres.sim.stats import wilson_interval
+
+    half = stats.norm.ppf(0.975) * math.sqrt((100.0 - 10 * 3.0**2) / 9 / 10)
+    assert bounds == repr(((3.0 - half, 3.0 + half), wilson_interval(0.3, 10)))
 
 
 @pytest.mark.parametrize("command", ["run", "scenario", "check", "bench"])

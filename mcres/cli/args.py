@@ -119,7 +119,7 @@ def _prepare_jax(args, every_core: bool = False) -> Path | None:
 
 def _preload(*modules: str, after: threading.Event | None = None) -> threading.Thread:
     """Import ``modules`` in a thread: what a run needs only at its end (the summary's
-    scipy.stats and pandas, a second or more to import), imported while the main thread waits
+    scipy and pandas, a second or more to import), imported while the main thread waits
     on XLA (loading and running the programs, which releases the GIL). Started once JAX is
     imported, so the two threads never import the same package at once; join it before
     anything forks. A failed import is left to the main thread's own, which reports it."""

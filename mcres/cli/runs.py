@@ -35,7 +35,10 @@ def cmd_run(args) -> int:
     # Imported once the chunk program is compiled: that compile is the cold run's peak
     # memory, and the 90 MB of these modules are not needed before the summary.
     compiled = threading.Event()
-    preload = _preload("scipy.stats", "pandas", after=compiled)
+    # scipy.stats only for the sorties' order-statistic bounds; a plain summary's intervals
+    # need scipy.special alone.
+    stats = ("scipy.stats",) if config.mission is not None else ()
+    preload = _preload("scipy.special", "pandas", *stats, after=compiled)
     from ..outputs.runs import write_run
     from ..sim.checkpoint import checkpoint_path
     from ..sim.simulate import simulate

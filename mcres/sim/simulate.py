@@ -45,8 +45,8 @@ class RunResult:
     comms: dict | None = None  # the radio's block (SPEC 9), with a `comms:` config
 
     def summary(self) -> dict:
-        # Imported here: scipy.stats (the intervals) takes a second to import, which the
-        # command line spends in a thread while the engine runs (mcres.cli.args._preload).
+        # Imported here: scipy (the intervals) takes a second to import, which the command
+        # line spends in a thread while the engine runs (mcres.cli.args._preload).
         from .summary import point_summary
 
         models = self.point_models or [self.model] * len(self.points)

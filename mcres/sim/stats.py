@@ -10,9 +10,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from .accumulator import HIST_BINS, TIME_BIN_MS
+
+
+def _stats():
+    """scipy.stats, imported on first use: it takes about half a second, and the report and
+    a plain run's summary need none of it (their intervals take scipy.special alone)."""
+    from scipy import stats
+
+    return stats
 
 
 def wilson_interval(rate, trials, confidence: float = 0.95):
@@ -35,7 +43,8 @@ def proportion_ci(count: int, trials: int, confidence: float = 0.95,
         return (0.0, 1.0)
     if method == "wilson":
         return wilson_interval(count / trials, trials, confidence)
-    ci = stats.binomtest(count, trials).proportion_ci(confidence_level=confidence, method=method)
+    test = _stats().binomtest(count, trials)
+    ci = test.proportion_ci(confidence_level=confidence, method=method)
     return (float(ci.low), float(ci.high))
 
 
@@ -48,8 +57,9 @@ def proportion_bounds(count, trials, confidence: float):
     k, n = np.asarray(count, dtype=float), np.asarray(trials, dtype=float)
     alpha = 1.0 - confidence
     with np.errstate(invalid="ignore", divide="ignore"):
-        low = np.where(k > 0, stats.beta.ppf(alpha, k, n - k + 1), 0.0)
-        high = np.where(k < n, stats.beta.ppf(1.0 - alpha, k + 1, n - k), 1.0)
+        beta = _stats().beta
+        low = np.where(k > 0, beta.ppf(alpha, k, n - k + 1), 0.0)
+        high = np.where(k < n, beta.ppf(1.0 - alpha, k + 1, n - k), 1.0)
     return low, high
 
 
@@ -64,7 +74,7 @@ def mean_bounds(total: float, total_sq: float, trials: int, confidence: float,
     if trials < 2:
         return lowest, highest
     variance = max(0.0, (total_sq - trials * mean**2) / (trials - 1))  # rounding can go below 0
-    half = stats.norm.ppf(confidence) * math.sqrt(variance / trials)
+    half = special.ndtri(confidence) * math.sqrt(variance / trials)
     return max(lowest, mean - half), min(highest, mean + half)
 
 
@@ -85,15 +95,16 @@ def quantile_bounds(hist: np.ndarray, q: float, confidence: float, lower_edges: 
     bin_of = lambda rank: int(np.searchsorted(cumulative, rank))  # noqa: E731 (1-based rank)
     estimate = float(upper_edges[bin_of(max(1, math.ceil(q * n)))])
     # r: largest rank with P(X >= r) >= c; s: smallest rank with P(X <= s - 1) >= c.
-    r = int(stats.binom.ppf(1.0 - confidence, n, q))
-    while r > 0 and stats.binom.sf(r - 1, n, q) < confidence:
+    binom = _stats().binom
+    r = int(binom.ppf(1.0 - confidence, n, q))
+    while r > 0 and binom.sf(r - 1, n, q) < confidence:
         r -= 1
-    while r < n and stats.binom.sf(r, n, q) >= confidence:
+    while r < n and binom.sf(r, n, q) >= confidence:
         r += 1
-    s = max(1, int(stats.binom.ppf(confidence, n, q)))
-    while s > 1 and stats.binom.cdf(s - 2, n, q) >= confidence:
+    s = max(1, int(binom.ppf(confidence, n, q)))
+    while s > 1 and binom.cdf(s - 2, n, q) >= confidence:
         s -= 1
-    while s <= n and stats.binom.cdf(s - 1, n, q) < confidence:
+    while s <= n and binom.cdf(s - 1, n, q) < confidence:
         s += 1
     low = float(lower_edges[bin_of(r)]) if r >= 1 else float(lower_edges[0])
     high = float(upper_edges[bin_of(s)]) if s <= n else float(upper_edges[-1])
@@ -122,7 +133,8 @@ def mean_interval(values, confidence: float = 0.95) -> tuple[float, float, float
     mean = float(x.mean())
     if len(x) < 2 or np.all(x == x[0]):
         return mean, mean, mean
-    half = stats.t.ppf(0.5 + 0.5 * confidence, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
+    t = _stats().t.ppf(0.5 + 0.5 * confidence, len(x) - 1)
+    half = t * x.std(ddof=1) / math.sqrt(len(x))
     return mean, mean - half, mean + half
 
 
