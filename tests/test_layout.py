@@ -136,6 +136,12 @@ def test_no_function_over_80_lines():
     assert not long, long
 
 
+def _python(code: str) -> subprocess.CompletedProcess:
+    """``code`` run by a fresh interpreter: what it imports is its own."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+
+
 def test_the_command_line_starts_without_jax_scipy_or_matplotlib():
     # --help and config errors must answer before the heavy imports (they take seconds).
     code = ("import sys\n"
@@ -144,8 +150,7 @@ def test_the_command_line_starts_without_jax_scipy_or_matplotlib():
             "import mcres\n"
             "heavy = [m for m in ('jax', 'scipy', 'matplotlib') if m in sys.modules]\n"
             "print(','.join(heavy))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
+    done = _python(code)
     assert done.stdout.strip() == ""
 
 
@@ -157,8 +162,7 @@ def test_the_report_and_a_plain_summary_need_no_scipy_stats():
             "from mcres.sim.stats import mean_bounds, proportion_ci\n"
             "print(repr((mean_bounds(30.0, 100.0, 10, 0.975, 0.0, 9.0), proportion_ci(3, 10))))\n"
             "print('scipy.stats' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
+    done = _python(code)
     bounds, loaded = done.stdout.strip().splitlines()
     assert loaded == "False"
     from scipy import stats
@@ -179,8 +183,7 @@ def test_a_config_error_is_reported_before_the_heavy_imports(tmp_path, command):
             f"code = main([{command!r}, {str(bad)!r}])\n"
             "heavy = [m for m in ('jax', 'scipy', 'matplotlib') if m in sys.modules]\n"
             "print(code, ','.join(heavy))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
+    done = _python(code)
     assert done.stdout.split() == ["2"], done.stdout
     assert "area: a polygon needs at least 3 vertices" in done.stderr
 
