@@ -337,7 +337,9 @@ def test_the_movers_are_the_new_occupants_above_level_1(timed_uh):
             known[t, rng.choice(alive, size=min(len(alive), int(rng.integers(1, 4))),
                                 replace=False)] = True
         after = step(grids, jnp.asarray(known))
-        want = np.asarray(jax.vmap(fl.movers)(where(grids), where(after)))
+        (lv0, x0, y0), (lv1, x1, y1) = where(grids), where(after)
+        # Who moves, from the planned positions: a new level or cell, and not failed.
+        want = np.asarray((lv1 > 0) & ((lv1 != lv0) | (x1 != x0) | (y1 != y0)))
         got = np.asarray(moved(grids, after))
         for t in range(trials):
             ids = sorted(got[t][got[t] >= 0].tolist())

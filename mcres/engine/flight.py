@@ -124,17 +124,11 @@ class Legs(NamedTuple):
     brk: jax.Array  # (n,) float32 break-off time
 
 
-def movers(before, after) -> jax.Array:
-    """Who moves between planned positions ``before`` and ``after`` ((level, x, y) each)."""
+def legs(ft: FlightTables, N: int, mover, before, after, arrive, refs, now, delay) -> Legs:
+    """The legs of the UAVs ``mover`` (a mask; the others' legs are never read) from planned
+    positions ``before`` to ``after`` ((level, x, y) each, per UAV or for a few UAVs
+    gathered): the movers come from the rules' grids (:func:`moved`)."""
     (lv0, x0, y0), (lv1, x1, y1) = before, after
-    return (lv1 > 0) & ((lv1 != lv0) | (x1 != x0) | (y1 != y0))
-
-
-def legs(ft: FlightTables, N: int, before, after, arrive, refs, now, delay) -> Legs:
-    """The movers from planned positions ``before`` to ``after`` ((level, x, y) each, per
-    UAV or for a few UAVs gathered)."""
-    (lv0, x0, y0), (lv1, x1, y1) = before, after
-    mover = movers(before, after)
     dx, dy = x1 - x0, y1 - y0
     q = jnp.where((dx > 0) & (dy >= 0), 0,
                   jnp.where((dx <= 0) & (dy > 0), 1, jnp.where((dx < 0) & (dy <= 0), 2, 3)))

@@ -123,8 +123,8 @@ def _fly(ft: fl.FlightTables, N: int, above, where, moved, arrive, refs, now, de
         uav = jnp.where(at < cells, moved[c], n)  # the fill slots' ids: dropped
         few = lambda x: x[jnp.minimum(uav, n - 1)]  # noqa: E731
         to = (level[c], cell_x[c], cell_y[c])
-        g = fl.legs(ft, N, jax.tree.map(few, where), to, few(arrive), refs, now, few(delay))
-        g = g._replace(mover=at < cells)
+        g = fl.legs(ft, N, at < cells, jax.tree.map(few, where), to, few(arrive), refs, now,
+                    few(delay))
         need = (g.mover & (refs[jnp.clip(g.to - 1, 0, refs.shape[0] - 1)] < 0)).any()
         where = tuple(w.at[uav].set(t, mode="drop") for w, t in zip(where, to))
         return uav, g, need, where
