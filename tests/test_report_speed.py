@@ -8,6 +8,7 @@ itself is measured by hand and in ``mcres bench``, never here.
 
 import base64
 import io
+import os
 import re
 import shutil
 
@@ -15,11 +16,12 @@ import numpy as np
 import pytest
 from matplotlib.transforms import Bbox
 from PIL import Image
+from pypdf import PdfReader
 from test_time_to_answer import coarse
 
 import mcres.outputs.report.build as build
 from mcres.outputs.folder import load_saved_run
-from mcres.outputs.report import write_report
+from mcres.outputs.report import pages, write_report
 from mcres.outputs.report.pdf import RC, _figure_page
 from mcres.outputs.report.raster import MARGIN_IN, PNG_DPI
 from mcres.outputs.runs import write_run
@@ -126,3 +128,44 @@ def test_the_example_is_the_one_all_its_trials_would_choose(small_run_dir):
     assert example.trial == int(np.argmax(kinds))
     assert example.scenario.failed == list(outcomes[example.trial].failed)
     assert [m.uav for m in example.scenario.moves] == [m.uav for m in outcomes[example.trial].moves]
+
+
+def _pdf_of(small_run_dir, tmp_path, name, **kw):
+    """The small run's PDF by :func:`pages.write_pdf` (``kw``: how), and its crops."""
+    run, summary, front, headline, back, specs = build._contents(load_saved_run(small_run_dir))
+    path = tmp_path / f"{name}.pdf"
+    crops = pages.write_pdf(path, "title", summary, front + [headline], specs, back, **kw)
+    return path.read_bytes(), crops, specs
+
+
+def test_a_second_process_draws_the_same_pdf(small_run_dir, tmp_path, report_files):
+    forked, crops, specs = _pdf_of(small_run_dir, tmp_path, "forked", fork=True)
+    alone, crops_alone, _ = _pdf_of(small_run_dir, tmp_path, "alone", fork=False)
+    assert forked == alone and crops == crops_alone
+    assert 0 < round(pages.FORKED_SHARE * len(specs)) < len(specs)  # both parts have figures
+    # Every figure has a page of its own, in reading order, after the front text pages.
+    assert [c.page for c in crops] == list(range(crops[0].page, crops[0].page + len(specs)))
+    reader = PdfReader(io.BytesIO(forked))
+    assert reader.metadata is None  # no producer, creator or date: bytes from the inputs
+    for number, (spec, crop) in enumerate(zip(specs, crops), start=1):
+        assert f"Figure {number}. {spec.title}" in reader.pages[crop.page].extract_text()
+    # The report's own PDF is the same document (its title aside, the same pages).
+    assert len(PdfReader(io.BytesIO(report_files[1]["report.pdf"])).pages) == len(reader.pages)
+
+
+def test_a_failed_second_process_leaves_its_part_to_this_one(small_run_dir, tmp_path,
+                                                              monkeypatch):
+    alone, crops_alone, _ = _pdf_of(small_run_dir, tmp_path, "alone", fork=False)
+    parent, drawn = os.getpid(), []
+    figure_part = pages._figure_part
+
+    def only_here(path, specs):
+        if os.getpid() != parent:
+            raise RuntimeError("the second process fails")
+        drawn.append(len(specs))
+        return figure_part(path, specs)
+
+    monkeypatch.setattr(pages, "_figure_part", only_here)
+    forked, crops, specs = _pdf_of(small_run_dir, tmp_path, "forked", fork=True)
+    assert drawn == [round(pages.FORKED_SHARE * len(specs))]  # part B, drawn here instead
+    assert forked == alone and crops == crops_alone

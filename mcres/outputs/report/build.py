@@ -20,18 +20,16 @@ from importlib import resources
 from pathlib import Path
 
 import jinja2
-import matplotlib as mpl
-from matplotlib.backends.backend_pdf import PdfPages
 
 from ... import __version__
 from ...util.files import atomic_write
 from ..figures import level_colour, setting_label
 from ..folder import SavedRun, load_saved_run
+from . import pages
 from .captions import figure_specs
 from .design import coverage_figure, design_figure, design_table
 from .example import Prepared, Transits, example_scenario, transits
-from .pdf import PDF_METADATA, RC, _figure_page, _TextPages
-from .raster import figure_crop, png_data_uris
+from .raster import png_data_uris
 from .tables import (
     flights_table,
     headline_table,
@@ -146,21 +144,7 @@ def write_report(run_dir: Path, prepared: Future | None = None) -> list[Path]:
     srcs: list[str] = []
 
     def write_pdf(path: Path) -> None:
-        crops = []
-        with mpl.rc_context(RC), PdfPages(path, metadata=PDF_METADATA) as pdf:
-            pages = _TextPages(pdf)
-            pages.heading(title, size=15)
-            pages.paragraph(summary, size=9.5)
-            for table in front + [headline]:
-                pages.table(table)
-            pages.flush()
-            for number, spec in enumerate(specs, start=1):
-                page, body = _figure_page(spec, number)
-                crops.append(figure_crop(pdf.get_pagecount(), page, body))
-                pdf.savefig(page)
-            for table in back:
-                pages.table(table)
-            pages.flush()
+        crops = pages.write_pdf(path, title, summary, front + [headline], specs, back)
         # The HTML's PNGs from the finished PDF (:mod:`.raster`): each page drawn once.
         srcs[:] = png_data_uris(path, crops)
 
