@@ -130,32 +130,45 @@ def test_the_example_is_the_one_all_its_trials_would_choose(small_run_dir):
     assert [m.uav for m in example.scenario.moves] == [m.uav for m in outcomes[example.trial].moves]
 
 
-def _pdf_of(small_run_dir, tmp_path, name, **kw):
-    """The small run's PDF by :func:`pages.write_pdf` (``kw``: how), and its crops."""
-    run, summary, front, headline, back, specs = build._contents(load_saved_run(small_run_dir))
+#: Three of the report's quicker figures: two for part B, one for part A.
+PARTS_FIGURES = ("fig-deployment", "fig-transitions", "fig-effective-coverage")
+
+
+@pytest.fixture(scope="module")
+def contents(small_run_dir):
+    return build._contents(load_saved_run(small_run_dir))
+
+
+def _pdf_of(contents, tmp_path, name, **kw):
+    """A PDF of the small run's first and last tables and :data:`PARTS_FIGURES` by
+    :func:`pages.write_pdf` (``kw``: how), its crops and those figures."""
+    run, summary, front, headline, back, specs = contents
+    specs = [spec for spec in specs if spec.id in PARTS_FIGURES]
     path = tmp_path / f"{name}.pdf"
-    crops = pages.write_pdf(path, "title", summary, front + [headline], specs, back, **kw)
+    crops = pages.write_pdf(path, "title", summary, front[:1], specs, back[-1:], **kw)
     return path.read_bytes(), crops, specs
 
 
-def test_a_second_process_draws_the_same_pdf(small_run_dir, tmp_path, report_files):
-    forked, crops, specs = _pdf_of(small_run_dir, tmp_path, "forked", fork=True)
-    alone, crops_alone, _ = _pdf_of(small_run_dir, tmp_path, "alone", fork=False)
+def test_a_second_process_draws_the_same_pdf(contents, tmp_path, report_files):
+    forked, crops, specs = _pdf_of(contents, tmp_path, "forked", fork=True)
+    alone, crops_alone, _ = _pdf_of(contents, tmp_path, "alone", fork=False)
     assert forked == alone and crops == crops_alone
-    assert 0 < round(pages.FORKED_SHARE * len(specs)) < len(specs)  # both parts have figures
+    assert len(specs) == 3 and round(pages.FORKED_SHARE * len(specs)) == 2  # both parts
     # Every figure has a page of its own, in reading order, after the front text pages.
     assert [c.page for c in crops] == list(range(crops[0].page, crops[0].page + len(specs)))
     reader = PdfReader(io.BytesIO(forked))
     assert reader.metadata is None  # no producer, creator or date: bytes from the inputs
     for number, (spec, crop) in enumerate(zip(specs, crops), start=1):
         assert f"Figure {number}. {spec.title}" in reader.pages[crop.page].extract_text()
-    # The report's own PDF is the same document (its title aside, the same pages).
-    assert len(PdfReader(io.BytesIO(report_files[1]["report.pdf"])).pages) == len(reader.pages)
+    # The report's own PDF is joined the same way: every figure and table has its page.
+    report = PdfReader(io.BytesIO(report_files[1]["report.pdf"]))
+    assert report.metadata is None
+    text = "".join(page.extract_text() for page in report.pages)
+    assert all(spec.title in text for spec in contents[-1])
 
 
-def test_a_failed_second_process_leaves_its_part_to_this_one(small_run_dir, tmp_path,
-                                                              monkeypatch):
-    alone, crops_alone, _ = _pdf_of(small_run_dir, tmp_path, "alone", fork=False)
+def test_a_failed_second_process_leaves_its_part_to_this_one(contents, tmp_path, monkeypatch):
+    alone, crops_alone, _ = _pdf_of(contents, tmp_path, "alone", fork=False)
     parent, drawn = os.getpid(), []
     figure_part = pages._figure_part
 
@@ -166,6 +179,6 @@ def test_a_failed_second_process_leaves_its_part_to_this_one(small_run_dir, tmp_
         return figure_part(path, specs)
 
     monkeypatch.setattr(pages, "_figure_part", only_here)
-    forked, crops, specs = _pdf_of(small_run_dir, tmp_path, "forked", fork=True)
+    forked, crops, specs = _pdf_of(contents, tmp_path, "forked", fork=True)
     assert drawn == [round(pages.FORKED_SHARE * len(specs))]  # part B, drawn here instead
     assert forked == alone and crops == crops_alone
