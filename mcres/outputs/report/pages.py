@@ -32,8 +32,10 @@ from .pdf import PDF_METADATA, RC, _figure_page, _TextPages
 from .raster import Crop, figure_crop
 from .tables import Table
 
-#: The figures part B takes, from the first: part A also draws the text pages (UH's report:
-#: 7 of 12 figures to B balanced the two parts within 2 %, measured on the 2-core machine).
+#: The figures part B takes, from the first: part A also draws the text pages. UH's report,
+#: each part timed alone on a 2-core machine, twice: with 7 of 12 figures in B, A took 4.4 and
+#: 6.3 s and B 4.6 and 5.0 s; with 6, A 6.7-6.8 s and B 5.4-5.8 s; with 8, A 3.9-5.4 s and B
+#: 5.2-5.7 s.
 FORKED_SHARE = 0.6
 
 
