@@ -19,6 +19,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import signal
 import sys
 import tempfile
 import warnings
@@ -143,7 +144,7 @@ def _finish(pid: int | None, part: Path) -> list[Crop] | None:
     try:
         _, status = os.waitpid(pid, 0)
     except BaseException:
-        os.kill(pid, 9)
+        os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
         raise
     if os.waitstatus_to_exitcode(status) != 0:
@@ -156,7 +157,7 @@ def _finish(pid: int | None, part: Path) -> list[Crop] | None:
 
 
 def _join(path: Path, parts: dict[str, bytes], order: list) -> None:
-    """The pages ``order`` (``[part, index]`` pairs) of ``parts`` as one PDF at ``path``, with
+    """The pages ``order`` (``(part, index)`` pairs) of ``parts`` as one PDF at ``path``, with
     no document information (no producer or date: the bytes are a function of the parts)."""
     from pypdf import PdfReader, PdfWriter
 
