@@ -18,7 +18,7 @@ from test_report_speed import small_uh_run
 import mcres.util.saved_arrays as saved
 from mcres.outputs.report import write_report
 from mcres.outputs.report.example import prepare
-from mcres.transits.flights import PATH_ROWS, _airplane_path, _words
+from mcres.transits.flights import PATH_ROWS, PATH_SAMPLES, _airplane_path, _words
 from mcres.util.arrays import pad_rows
 
 
@@ -84,8 +84,10 @@ def test_an_unstable_argument_is_refused(tmp_path, monkeypatch):
 
 def test_the_flights_words_are_the_airplane_path_programs(uh_model):
     """The words now come from the program that samples the drawn paths; they are the ones
-    the airplane-path program alone gives, on the deployment's 153 flights."""
-    from mcres.transits.flights import default_base
+    the airplane-path program alone gives, on the deployment's 153 flights. That program is
+    compiled at another optimisation level (``PATHS_OPT_LEVEL``), so its lengths may round
+    differently in float32, but no further than a few float32 steps."""
+    from mcres.transits.flights import default_base, sample_paths
 
     motion, packing = uh_model.motion, uh_model.packing
     base = default_base(uh_model.config)
@@ -102,6 +104,12 @@ def test_the_flights_words_are_the_airplane_path_programs(uh_model):
                               motion.turn_radius, motion.climb)
         expect_word.append(np.asarray(path.word)[: hi - lo])
         expect_case.append(np.asarray(path.case)[: hi - lo])
+        drawn, _ = sample_paths(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
+                                jnp.asarray(pad_rows(join[lo:hi], PATH_ROWS), jnp.float32),
+                                jnp.float32(motion.turn_radius), jnp.float32(motion.climb),
+                                n=PATH_SAMPLES)
+        np.testing.assert_allclose(np.asarray(drawn.length), np.asarray(path.length),
+                                   rtol=4 * np.finfo(np.float32).eps)
     np.testing.assert_array_equal(words["word"], np.concatenate(expect_word))
     np.testing.assert_array_equal(words["case"], np.concatenate(expect_case))
     assert len(set(words["word"].tolist())) > 1  # not one word for every flight

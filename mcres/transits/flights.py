@@ -55,13 +55,21 @@ _airplane_path = jax.jit(airplane_path)
 PATH_SAMPLES = 400
 
 
-@functools.partial(jax.jit, static_argnames="n")
+#: XLA's optimisation level for :func:`sample_paths`. It runs a few times per report or
+#: scenario, tens of milliseconds a call, so its compile is most of its cost, and at level 0
+#: that compile takes less than half as long. Level 0 rounds some float32 lengths and poses
+#: differently (by about 2e-7 of a length); the words and altitude cases are the same
+#: (``tests/test_report_cache.py``).
+PATHS_OPT_LEVEL = 0
+
+
+@functools.partial(jax.jit, static_argnames="n",
+                   compiler_options={"xla_backend_optimization_level": PATHS_OPT_LEVEL})
 def sample_paths(q0, q1, radius, climb, *, n):
     """The airplane paths from poses ``q0`` to ``q1`` (B, 4) and ``n`` poses along each.
 
     The flights' words and the figures' drawn paths both come from this one program (at one
-    batch size): a cold report compiles it once instead of it and :data:`_airplane_path`
-    (about 1.9 s of compile on a 2-core machine)."""
+    batch size): a cold report compiles it once instead of it and :data:`_airplane_path`."""
     path = airplane_path(q0, q1, radius, climb)
     return path, sample_airplane_path(q0, path, n)
 
