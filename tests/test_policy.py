@@ -189,11 +189,12 @@ def test_arrival_monte_carlo_matches_reference_per_trial(uh_arrival):
 def test_arrival_changes_the_movers_and_their_times(uh_arrival):
     # Same trials, both rules: arrival moves other UAVs, so the per-trial times differ
     # somewhere. (Not which is sooner: arrival is greedy per mover, README, policies.)
+    # The Monte-Carlo test's chunk of 48: its arrival program serves here too.
     near = uh_arrival.with_policy(selection="nearest")
     out = []
     for model in (near, uh_arrival):
-        sim = Simulator(model, chunk_size=256)
-        rows, _, _ = jax.device_get(sim.chunk(jax.random.key(1), 0, 256, 4))  # k = 19
+        sim = Simulator(model, chunk_size=48)
+        rows, _, _ = jax.device_get(sim.chunk(jax.random.key(1), 0, 48, 4))  # k = 19
         out.append({k: np.asarray(v) for k, v in rows.items()})
     assert (out[0]["phase_index"] == out[1]["phase_index"]).all()  # common random numbers
     assert (out[0]["recovery_ms"] != out[1]["recovery_ms"]).any()
