@@ -85,7 +85,7 @@ def test_an_unstable_argument_is_refused(tmp_path, monkeypatch):
 def test_the_flights_words_are_the_airplane_path_programs(uh_model):
     """The words now come from the program that samples the drawn paths; they are the ones
     the airplane-path program alone gives, on the deployment's 153 flights. That program is
-    compiled at another optimisation level (``PATHS_OPT_LEVEL``), so its lengths may round
+    compiled at another optimisation level (``RUN_FEW_TIMES``), so its lengths may round
     differently in float32, but no further than a few float32 steps."""
     from mcres.transits.flights import default_base, sample_paths
 

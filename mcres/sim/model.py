@@ -21,6 +21,7 @@ from ..engine.tables import Tables, build_tables
 from ..geometry.packing import Packing, build_packing
 from ..transits.flights import Flights, default_base, deployment
 from ..transits.motion import Motion
+from ..util.programs import RUN_FEW_TIMES
 
 
 class Model:
@@ -87,12 +88,15 @@ class Model:
         :meth:`selection_row`)."""
         lending = self.config.policy.lending
         selection = self.selection
+        # Compiled for its size: it runs for a command's few scenarios, and the rules are
+        # integer arithmetic, the same at any optimisation level.
         if selection is None:
             return jax.jit(jax.vmap(lambda tables, failed: recover(tables, failed,
                                                                    lending=lending),
-                                    in_axes=(None, 0)))
+                                    in_axes=(None, 0)), compiler_options=RUN_FEW_TIMES)
         run = jax.jit(jax.vmap(lambda tables, sel, failed, row: recover(
-            tables, failed, lending=lending, selection=sel, row=row), in_axes=(None, None, 0, 0)))
+            tables, failed, lending=lending, selection=sel, row=row), in_axes=(None, None, 0, 0)),
+            compiler_options=RUN_FEW_TIMES)
 
         def traced(tables, failed, rows=None):
             rows = np.zeros(len(failed), np.int32) if rows is None else np.asarray(rows, np.int32)

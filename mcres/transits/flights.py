@@ -19,6 +19,7 @@ from ..engine.failures import failure_phase_index
 from ..geometry.airplane import CASES, airplane_path, sample_airplane_path
 from ..geometry.dubins import WORDS
 from ..util.arrays import pad_rows
+from ..util.programs import RUN_FEW_TIMES
 from ..util.saved_arrays import saved_arrays
 from .motion import Motion, arrivals, break_off
 
@@ -55,21 +56,15 @@ _airplane_path = jax.jit(airplane_path)
 PATH_SAMPLES = 400
 
 
-#: XLA's optimisation level for :func:`sample_paths`. It runs a few times per report or
-#: scenario, tens of milliseconds a call, so its compile is most of its cost, and at level 0
-#: that compile takes less than half as long. Level 0 rounds some float32 lengths and poses
-#: differently (by about 2e-7 of a length); the words and altitude cases are the same
-#: (``tests/test_report_cache.py``).
-PATHS_OPT_LEVEL = 0
-
-
-@functools.partial(jax.jit, static_argnames="n",
-                   compiler_options={"xla_backend_optimization_level": PATHS_OPT_LEVEL})
+@functools.partial(jax.jit, static_argnames="n", compiler_options=RUN_FEW_TIMES)
 def sample_paths(q0, q1, radius, climb, *, n):
     """The airplane paths from poses ``q0`` to ``q1`` (B, 4) and ``n`` poses along each.
 
     The flights' words and the figures' drawn paths both come from this one program (at one
-    batch size): a cold report compiles it once instead of it and :data:`_airplane_path`."""
+    batch size): a cold report compiles it once instead of it and :data:`_airplane_path`.
+    Compiled for its size (:data:`~mcres.util.programs.RUN_FEW_TIMES`), its float32 lengths
+    and poses round differently from the default level's, by about 2e-7 of a length; the
+    words and altitude cases are the same (``tests/test_report_cache.py``)."""
     path = airplane_path(q0, q1, radius, climb)
     return path, sample_airplane_path(q0, path, n)
 

@@ -28,6 +28,14 @@ import jax
 from .files import atomic_write
 from .memory import release_free_memory
 
+#: Compiler options for a program that runs a few times per command, on small inputs (one
+#: scenario's rules, a report's drawn paths): its compile is most of its cost, and at XLA's
+#: optimisation level 0 the compile takes half as long or less. Not for the chunk and sortie
+#: programs or the arrival tables, which run long: their code runs about three times as
+#: slowly at level 0, and float arithmetic rounds differently there (the arrival tables'
+#: times must be those the engine looks up).
+RUN_FEW_TIMES = {"xla_backend_optimization_level": 0}
+
 
 class SavedPrograms:
     """Calls of jitted functions through programs exported into ``folder / "programs"``."""
