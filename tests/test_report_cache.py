@@ -99,15 +99,13 @@ def test_the_flights_words_are_the_airplane_path_programs(uh_model):
     expect_word, expect_case = [], []
     for lo in range(0, len(flights), PATH_ROWS):
         hi = min(len(flights), lo + PATH_ROWS)
-        path = _airplane_path(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
-                              jnp.asarray(pad_rows(join[lo:hi], PATH_ROWS), jnp.float32),
-                              motion.turn_radius, motion.climb)
+        q0 = jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32)
+        q1 = jnp.asarray(pad_rows(join[lo:hi], PATH_ROWS), jnp.float32)
+        path = _airplane_path(q0, q1, motion.turn_radius, motion.climb)
         expect_word.append(np.asarray(path.word)[: hi - lo])
         expect_case.append(np.asarray(path.case)[: hi - lo])
-        drawn, _ = sample_paths(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
-                                jnp.asarray(pad_rows(join[lo:hi], PATH_ROWS), jnp.float32),
-                                jnp.float32(motion.turn_radius), jnp.float32(motion.climb),
-                                n=PATH_SAMPLES)
+        drawn, _ = sample_paths(q0, q1, jnp.float32(motion.turn_radius),
+                                jnp.float32(motion.climb), n=PATH_SAMPLES)
         np.testing.assert_allclose(np.asarray(drawn.length), np.asarray(path.length),
                                    rtol=4 * np.finfo(np.float32).eps)
     np.testing.assert_array_equal(words["word"], np.concatenate(expect_word))
