@@ -107,6 +107,7 @@ class Fleet:
         self.level: list[int] = [1] * n
         self.cell: list[Cell] = list(self.leaves)
         self.moves: list[Move] = []
+        self._counts: tuple = (None, None)  # (state, its cover counts): see cover_counts
         # The deployed leaves inside every cell of every level, looked up by (level, cell);
         # a cell exists iff it holds a deployed leaf.
         self.under: dict[tuple[int, Cell], list[int]] = {}
@@ -128,12 +129,19 @@ class Fleet:
         return self.under[(level, cell)]
 
     def cover_counts(self) -> list[int]:
-        """For every leaf, how many active UAVs cover it (sit over it or an ancestor)."""
-        counts = [0] * len(self.leaves)
-        for u in self.active():
-            for x in self.leaves_under(self.level[u], self.cell[u]):
-                counts[x] += 1
-        return counts
+        """For every leaf, how many active UAVs cover it (sit over it or an ancestor).
+
+        The rules ask this before every choice, mostly of a state they have not changed
+        since; the counts depend only on who is active and where, so the last answer is kept
+        with that state as its key (callers read it, never change it)."""
+        key = (tuple(self.level), tuple(self.cell), frozenset(self.failed))
+        if key != self._counts[0]:
+            counts = [0] * len(self.leaves)
+            for u in self.active():
+                for x in self.leaves_under(self.level[u], self.cell[u]):
+                    counts[x] += 1
+            self._counts = (key, counts)
+        return self._counts[1]
 
     def is_covered(self, level: int, cell: Cell) -> bool:
         """A cell is covered if all its deployed leaves are covered."""
