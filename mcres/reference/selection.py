@@ -23,9 +23,9 @@ def arrival_key(motion, phi0: float):
 
     import numpy as np
 
-    from ..geometry.airplane import airplane_path_length
     from ..transits.motion import OVERSAMPLE
     from ..transits.selection import RESOLUTION_S
+    from .transits import path_length
 
     r1, h1 = motion.radius[0], motion.altitude[0]
     start = (r1 * math.cos(phi0), r1 * math.sin(phi0), h1, phi0 + math.pi / 2)
@@ -39,8 +39,8 @@ def arrival_key(motion, phi0: float):
             join = np.stack([dx * a / 2 + r * np.cos(theta), dy * a / 2 + r * np.sin(theta),
                              np.full_like(theta, h), theta + np.pi / 2], axis=-1)
             pose = np.broadcast_to(np.asarray(start, dtype=np.float64), join.shape)
-            lengths = airplane_path_length(pose.astype(np.float32), join.astype(np.float32),
-                                           motion.turn_radius, motion.climb)
+            lengths = path_length()(pose.astype(np.float32), join.astype(np.float32),
+                                    motion.turn_radius, motion.climb)
             shortest = float(np.min(np.asarray(lengths)))
             known[(level, dx, dy)] = int(np.rint(shortest / motion.speed / RESOLUTION_S))
         return known[(level, dx, dy)]

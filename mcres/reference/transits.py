@@ -8,6 +8,7 @@ out directly: no tables, no symmetry, no classes.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 from .rules import Outcome, centre, packing_leaf
@@ -32,6 +33,18 @@ class Transits:
     distance: float  # sum of v T over movers, metres
 
 
+@functools.cache
+def path_length():
+    """The borrowed airplane-path length, compiled once per shape of poses. Run eagerly it is
+    a few thousand small XLA calls, about 30 ms per call, and the reference calls it twice
+    per mover (the same function either way)."""
+    import jax
+
+    from ..geometry.airplane import airplane_path_length
+
+    return jax.jit(airplane_path_length)
+
+
 def earliest_arrivals(start, centre_xy, radius, altitude, speed, turn_radius, climb,
                       phase_grid, oversample):
     """For every psi of the grid: (T, join phase, length) of one mover, as SPEC 6 defines them.
@@ -42,7 +55,6 @@ def earliest_arrivals(start, centre_xy, radius, altitude, speed, turn_radius, cl
     """
     import numpy as np
 
-    from ..geometry.airplane import airplane_path_length
     from ..transits.motion import FIT_TOLERANCE
 
     def length(theta):
@@ -50,8 +62,8 @@ def earliest_arrivals(start, centre_xy, radius, altitude, speed, turn_radius, cl
         join = np.stack([centre_xy[0] + radius * np.cos(theta), centre_xy[1] + radius * np.sin(theta),
                          np.full_like(theta, altitude), theta + np.pi / 2], axis=-1)
         pose = np.broadcast_to(np.asarray(start, dtype=np.float64), join.shape)
-        return np.asarray(airplane_path_length(pose.astype(np.float32), join.astype(np.float32),
-                                               turn_radius, climb), dtype=np.float64)
+        return np.asarray(path_length()(pose.astype(np.float32), join.astype(np.float32),
+                                        turn_radius, climb), dtype=np.float64)
 
     samples = phase_grid * oversample
     one_turn = length(2 * np.pi * np.arange(samples) / samples)
