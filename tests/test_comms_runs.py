@@ -143,8 +143,10 @@ def test_summary_json_has_the_comms_block(tmp_path):
     done = subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(path), "--trials",
                            "64", "--out", str(out)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    comms = json.loads((out / "summary.json").read_text())["comms"]
+    summary = json.loads((out / "summary.json").read_text())
+    comms = summary["comms"]
     assert [p["range_m"] for p in comms["sweep"]["points"]] == [100, 1200]
+    assert summary["provenance"]["timings_s"]["radio"] > 0  # the radio pass, timed
     assert all(p["recovery_time"]["mean"] > 3.0 for p in comms["sweep"]["points"])
     html = (out / "report.html").read_text()
     assert "fig-comms-range" in html and "meets the paper&#39;s bound" in html

@@ -48,7 +48,11 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     # The command line gives JAX a device per core and splits each chunk over them.
     result = mcres("run", config, "--out", out, "--quiet")
     assert result.returncode == 0, result.stderr
-    m = json.loads((out / "summary.json").read_text())["mission"]
+    summary = json.loads((out / "summary.json").read_text())
+    m = summary["mission"]
+    # The sorties run after the plain trials, and the time line says how long they took.
+    assert list(summary["provenance"]["timings_s"])[-2:] == ["sorties", "report"]
+    assert summary["provenance"]["timings_s"]["sorties"] > 0
     model = Model(parse_config(SMALL))
     here = mission_summary(model.config, run_mission(model), *weights(model))
     # ... and the same sorties in this process, on one device, give the same block.

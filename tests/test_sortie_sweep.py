@@ -43,7 +43,9 @@ def test_each_sweep_point_is_the_sorties_of_its_own_mtbf(tmp_path):
     config.write_text(SWEEP)
     out = tmp_path / "out"
     assert main(["run", str(config), "--out", str(out), "--quiet", "--no-cache"]) == 0
-    m = json.loads((out / "summary.json").read_text())["mission"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["provenance"]["timings_s"]["sorties"] > 0  # a design run times them too
+    m = summary["mission"]
     assert m["sweep"]["param"] == "mission.mtbf_s"
     points = m["sweep"]["points"]
     assert [p["values"] for p in points] == [{"mission.mtbf_s": v} for v in (600, 2400, 1200)]

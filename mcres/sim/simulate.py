@@ -88,7 +88,8 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     once when the arrival tables came from the cache.
 
     ``provenance["timings_s"]`` says where the time went: packing (the model), compile (the
-    first chunk), arrival tables (built on the host) and simulation (the rest).
+    first chunk), arrival tables (built on the host) and simulation (the rest); with
+    ``mission:`` or ``comms:``, the sorties and the radio pass after them.
     """
     t0 = time.perf_counter()
     run = dict(trials=trials, seed=seed, chunk_size=chunk_size)
@@ -144,8 +145,20 @@ def simulate(config: Config | Model, trials: int | None = None, seed: int | None
     simulator.save_tables(cache)  # without a cache, only stops a prefetch still running
     provenance = _provenance(config, model, simulator, wall, total - done, done if resume else 0,
                              packing_s)
-    return RunResult(config, model, points, provenance, mission=_mission(model, cache),
-                     comms=_comms(model))
+    return RunResult(config, model, points, provenance,
+                     mission=_timed(provenance, "sorties", lambda: _mission(model, cache)),
+                     comms=_timed(provenance, "radio", lambda: _comms(model)))
+
+
+def _timed(provenance: dict, name: str, work):
+    """``work()``, with its wall time (compiles and tables included) under ``name`` in
+    ``provenance["timings_s"]`` when it ran: a config without its block returns None at once
+    and adds nothing."""
+    start = time.perf_counter()
+    out = work()
+    if out is not None:
+        provenance["timings_s"][name] = round(time.perf_counter() - start, 3)
+    return out
 
 
 def _start_tables(simulator: Simulator, trials: int, on_compiled) -> None:
@@ -257,8 +270,9 @@ def _simulate_design(config: Config, progress: bool, devices: list | None,
     return RunResult(config, plan.points[0].model, points, provenance,
                      point_models=[d.model for d in plan.points],
                      design=[d.fields() for d in plan.points],
-                     mission=_design_mission(config, plan, cache),
-                     comms=_design_comms(config, plan))
+                     mission=_timed(provenance, "sorties",
+                                    lambda: _design_mission(config, plan, cache)),
+                     comms=_timed(provenance, "radio", lambda: _design_comms(config, plan)))
 
 
 def _provenance(config: Config, model: Model, simulator: Simulator, wall: float,
