@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from ..geometry.packing import NEIGHBOUR_OFFSETS
+from .indexing import add, put, take
 from .quadtree import _choose, _cover_minima
 from .selection import choose_arrival
 from .tables import Tables
@@ -49,6 +50,32 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     block, which makes its UAVs free and can keep it covered after the loan. ``choice``:
     ``(selection, row)``, rule C by arrival (:mod:`mcres.engine.selection`).
     """
+    carry = _carry(tables, occupant, level, orphan, inside, record, above,
+                   None if choice is None else choice[1])
+    out = _lend_loop(level, record)(_statics(tables, choice), carry)
+    return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
+
+
+def lend_batch(tables: Tables, occupant: list, level: int, orphan: jax.Array,
+               inside: jax.Array, above: jax.Array | None = None, selection=None, rows=None):
+    """:func:`_lend` without records over a batch (a leading trial axis on ``occupant``,
+    ``orphan``, ``inside``, ``above`` and the arrival ``rows``), as the loop's batching rule
+    runs it: the batch paths call it directly, which spares tracing the one-trial loop that
+    :func:`_lend_loop` needs beside its rule (a fifth of the chunk program's tracing)."""
+    def prepare(occupant, orphan, inside, above, row):
+        return _carry(tables, occupant, level, orphan, inside, False, above, row)
+
+    carry = jax.vmap(prepare, in_axes=(0, 0, 0, None if above is None else 0,
+                                       None if rows is None else 0))(
+        occupant[:level], orphan, inside, above, rows)
+    choice = None if selection is None else (selection, None)
+    out = _batched_loop(_statics(tables, choice), level, False, carry)
+    return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
+
+
+def _carry(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside: jax.Array,
+           record: bool, above: jax.Array | None, row) -> "LendCarry":
+    """One trial's :class:`LendCarry` before its first orphan."""
     # Orphans and counts stay in quadtree-major order: the loop finds the next orphan in cell
     # order through each cell's row-major index (a table). Reordering them to row-major first
     # costs a gather per call, and filtering out the orphans with no possible lender a pass
@@ -64,12 +91,12 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
     if above is not None:
         above = above.ravel()
-    carry = LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above,
-                      None if choice is None else choice[1])
+    return LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above, row)
+
+
+def _statics(tables: Tables, choice):
     # The selection's tables travel beside the packing's: unbatched, never in the carry.
-    statics = tables if choice is None else (tables, choice[0])
-    out = _lend_loop(level, record)(statics, carry)
-    return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
+    return tables if choice is None else (tables, choice[0])
 
 
 @functools.cache
@@ -96,18 +123,24 @@ def _lend_loop(level: int, record: bool):
         else:
             carry = jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + x.shape),
                                  carry, carry_batched)
-            cond, body = _lend_step(tables, level, record)
-            out = jax.lax.while_loop(lambda c: jax.vmap(cond)(c).any(), jax.vmap(body), carry)
+            out = _batched_loop(tables, level, record, carry)
         return out, jax.tree.map(lambda _: True, out)
 
     return batchable
 
 
-def _with_above(minima: list, above: jax.Array | None, to_quad: jax.Array, lender) -> list:
+def _batched_loop(statics, level: int, record: bool, carry: "LendCarry") -> "LendCarry":
+    """The lending loop over a batch (every carry field with a leading trial axis): one
+    condition for the batch, the vmapped step on every trial (see :func:`_lend_loop`)."""
+    cond, body = _lend_step(statics, level, record)
+    return jax.lax.while_loop(lambda c: jax.vmap(cond)(c).any(), jax.vmap(body), carry)
+
+
+def _with_above(minima: list, above: jax.Array | None, lender) -> list:
     """Cover minima of a lender's block plus the UAVs over the ``lender``'s ancestors (its
-    row-major index), which cover every leaf of it. Without ``above`` (a fresh fleet) the
+    flat quadtree index), which cover every leaf of it. Without ``above`` (a fresh fleet) the
     minima as they are, and no index is looked up: the fresh path's program is unchanged."""
-    return minima if above is None else [m + above[to_quad[lender]] for m in minima]
+    return minima if above is None else [m + take(above, lender) for m in minima]
 
 
 def _rule_c(tables: Tables, selection, row, level: int, blocks: list, minima: list,
@@ -119,6 +152,14 @@ def _rule_c(tables: Tables, selection, row, level: int, blocks: list, minima: li
     half = 2 ** (level - 1)  # cell (i, j)'s centre: ((2i + 1) half, (2j + 1) half) half sides
     return choose_arrival(tables, (selection, row), level, blocks, minima, ranks, depths,
                           (2 * i + 1) * half, (2 * j + 1) * half)[0]
+
+
+def _read_blocks(grids, starts: list, depths: list, tail: tuple) -> list:
+    """A lender's block in each level's grid (``starts``: its slices' starts, ``depths[k]``
+    leading axes each), shaped ``(4,) * depth + (1,)``. The starts are zeros and a quadtree
+    address, never negative (:mod:`mcres.engine.indexing`)."""
+    return [jax.lax.dynamic_slice(g, st, (4,) * d + tail, allow_negative_indices=False)
+            .reshape((4,) * d + (1,)) for g, st, d in zip(grids, starts, depths)]
 
 
 def _lend_step(tables: Tables, level: int, record: bool):
@@ -143,53 +184,52 @@ def _lend_step(tables: Tables, level: int, record: bool):
         grids, inside, orphan, s, lent, lender, second = carry[:7]
         active = s < cells  # s: this orphan's row-major index
         s = jnp.minimum(s, cells - 1)
-        sj, si = s // cols, s % cols
+        sj, si = jax.lax.div(s, jnp.int32(cols)), jax.lax.rem(s, jnp.int32(cols))  # s >= 0
         ni, nj = si + offsets[:, 0], sj + offsets[:, 1]
         ok = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
-        ok &= inside[to_quad[jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1)]] >= 2
+        near = take(to_quad, jnp.clip(nj, 0, rows - 1) * cols + jnp.clip(ni, 0, cols - 1))
+        ok &= take(inside, near) >= 2
         # The lender's direction as a plain minimum (XLA's CPU argmax, a reduction over
         # value-index pairs, costs more).
         k = jnp.where(ok, jnp.arange(len(NEIGHBOUR_OFFSETS)), len(NEIGHBOUR_OFFSETS)).min()
         has = active & (k < len(NEIGHBOUR_OFFSETS))
         k = jnp.minimum(k, len(NEIGHBOUR_OFFSETS) - 1)
-        lf = nj[k] * cols + ni[k]
-        a = tuple(address[lf])
+        ik, jk = take(ni, k), take(nj, k)
+        lf = jk * cols + ik  # off the grid when there is no lender: then nothing changes
+        a, lender_q = tuple(address[lf]), take(to_quad, lf)
         starts = [(0,) * d + a for d in depths]
-        sizes = [(4,) * d + tail for d in depths]
-        local = [(4,) * d + (1,) for d in depths]
-        blocks = [jax.lax.dynamic_slice(g, st, sz).reshape(sh)
-                  for g, st, sz, sh in zip(grids, starts, sizes, local)]
-        present = [jax.lax.dynamic_slice(e, st, sz).reshape(sh)
-                   for e, st, sz, sh in zip(tables.exists, starts, sizes, local)]
+        blocks, present = (_read_blocks(x, starts, depths, tail) for x in (grids, tables.exists))
 
         # x1: rule C with the orphan as destination. On a fresh fleet nothing covers the
         # lender's block from above (levels > `level` are empty); a planned state says who does.
-        ranks = [r[k] for r in lend_rank]
-        minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad, lf)
+        ranks = [take(r, k) for r in lend_rank]
+        minima = _with_above(_cover_minima(blocks, present, level), carry.above, lender_q)
         x1 = _rule_c(tables, selection, carry.row, level, blocks, minima, ranks, depths, si, sj)
         x1 = jnp.where(has, x1, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x1), -1, blk) for blk in blocks]
         # x2: if the lender is no longer covered, rule C with the lender as destination.
-        minima = _with_above(_cover_minima(blocks, present, level), carry.above, to_quad, lf)
+        minima = _with_above(_cover_minima(blocks, present, level), carry.above, lender_q)
         need2 = has & (minima[-1][0] < 1)
         x2 = _rule_c(tables, selection, carry.row, level, blocks, minima, self_rank, depths,
-                     ni[k], nj[k])
+                     ik, jk)
         x2 = jnp.where(need2, x2, -1)
         blocks = [jnp.where((blk >= 0) & (blk == x2), -1, blk) for blk in blocks]
         blocks[-1] = jnp.where(need2, x2, blocks[-1])
 
-        grids = [jax.lax.dynamic_update_slice(g, blk.reshape(sz), st)
-                 for g, blk, sz, st in zip(grids, blocks, sizes, starts)]
+        grids = [jax.lax.dynamic_update_slice(g, blk.reshape(blk.shape[:-1] + tail), st,
+                                              allow_negative_indices=False)
+                 for g, blk, st in zip(grids, blocks, starts)]
         # The orphan's cell by its quadtree address: a flat index would reshape the grid,
         # which makes XLA copy it between layouts every step.
-        o = tuple(address[s])
-        grids[-1] = grids[-1].at[o].set(jnp.where(has, x1, grids[-1][o]))
-        inside = inside.at[to_quad[lf]].add(-has.astype(dtype))
-        inside = inside.at[to_quad[s]].set(jnp.where(has, 1, inside[to_quad[s]]))
+        o = tuple(take(address, s))
+        grids[-1] = put(grids[-1], o, jnp.where(has, x1, take(grids[-1], o)))
+        orphan_q = take(to_quad, s)
+        inside = add(inside, lender_q, -has.astype(dtype))
+        inside = put(inside, orphan_q, jnp.where(has, 1, take(inside, orphan_q)))
         if record:
-            lent = lent.at[s].set(jnp.where(has, x1, lent[s]))
-            lender = lender.at[s].set(jnp.where(has, lf, lender[s]))
-            second = second.at[s].set(jnp.where(need2, x2, second[s]))
+            lent = put(lent, s, jnp.where(has, x1, take(lent, s)))
+            lender = put(lender, s, jnp.where(has, lf, take(lender, s)))
+            second = put(second, s, jnp.where(need2, x2, take(second, s)))
         else:
             lent, second = lent + has, second + need2
         # The next orphan, found here rather than in the loop's test (one reduction a step).

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .lending import _lend
+from .lending import _lend, lend_batch
 from .quadtree import _block, _choose, _cover_minima, _fold, _row_major, _spread
 from .selection import Selection, choose_arrival
 from .tables import Tables
@@ -178,12 +178,8 @@ def recover_batch(tables: Tables, failed: jax.Array, lending: bool = True,
             return state if state.leaf_levels is not None else with_leaf_levels(state)
 
         def run(state: _Batch) -> _Batch:
-            if selection is None:
-                grids, counts = jax.vmap(lambda g: _level(tables, g, level, False, lending))(
-                    state.grids)
-            else:
-                grids, counts = jax.vmap(lambda g, r: _level(
-                    tables, g, level, False, lending, choice=(selection, r)))(state.grids, rows)
+            grids, counts = level_batch(tables, state.grids, level, lending,
+                                        selection=selection, rows=rows)
             return from_level(level + 1, with_leaf_levels(
                 _Batch(grids, state.moves + jnp.stack(counts, axis=-1))))
 
@@ -245,6 +241,30 @@ def _level(tables: Tables, occupant: list, level: int, trace: bool, lending: boo
     if trace:
         return occupant, (chosen, x1, lender_cell, x2)
     return occupant, ((chosen >= 0).sum(dtype=jnp.int32), x1, x2)
+
+
+def level_batch(tables: Tables, grids: list, level: int, lending: bool = True, promote=None,
+                selection: Selection | None = None, rows=None):
+    """:func:`_level` untraced over a batch (grids with a leading trial axis; ``rows``: each
+    trial's failure-phase index under ``selection``): step A vmapped, step B's loop batched
+    directly (:func:`mcres.engine.lending.lend_batch`). The same results as vmapping
+    :func:`_level`, for less tracing."""
+    def step_a(grids, row):
+        if promote is not None:
+            return promote(tables, grids, level)
+        choice = None if selection is None else (selection, row)
+        return *_promote(tables, grids, level, choice), None
+
+    occupant, chosen, orphan, inside, above = jax.vmap(
+        step_a, in_axes=(0, None if rows is None else 0))(grids, rows)
+    size = chosen.shape[0]
+    if lending:
+        occupant, x1, _, x2 = lend_batch(tables, occupant, level, orphan, inside, above,
+                                         selection, rows)
+    else:
+        x1 = x2 = jnp.zeros(size, jnp.int32)
+    promoted = (chosen >= 0).sum(axis=tuple(range(1, chosen.ndim)), dtype=jnp.int32)
+    return occupant, (promoted, x1, x2)
 
 
 def _leaf_levels(tables: Tables, occupant: list) -> jax.Array:

@@ -22,7 +22,7 @@ import numpy as np
 from ..geometry.packing import Packing
 from .flight import first
 from .quadtree import _cover_minima, _spread
-from .rules import Outcome, Trace, _finish, _leaf_levels, _level, _pick, _recover
+from .rules import Outcome, Trace, _finish, _leaf_levels, _pick, _recover, level_batch
 from .tables import Tables, quad_order
 
 
@@ -100,8 +100,7 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
 
         def run(args):
             grids, moves = args
-            grids, counts = jax.vmap(
-                lambda g: _level(tables, g, level, False, promote=_promote_planned))(grids)
+            grids, counts = level_batch(tables, grids, level, promote=_promote_planned)
             return from_level(level + 1, grids, moves + jnp.stack(counts, axis=-1), last)
 
         return jax.lax.cond(open_leaf(grids).any(), run, lambda args: args, (grids, moves))

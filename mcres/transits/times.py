@@ -12,6 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..engine.indexing import take
 from .classes import decode, distinct_first
 
 
@@ -36,24 +37,28 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
     """
     N = phase_grid
 
+    # Every index here is clipped, a loop counter or a floor modulo: never negative
+    # (mcres.engine.indexing), and a truncating division of a coordinate clips as a floor one.
     def locate(code):
         level, q, cx, cy = decode(jnp.maximum(code, 0))
-        c = lookup[jnp.clip(level - 2, 0, lookup.shape[0] - 1),
-                   jnp.clip((cx - 1) // 2, 0, lookup.shape[1] - 1),
-                   jnp.clip((cy - 1) // 2, 0, lookup.shape[2] - 1)]
+        half = lambda c: jax.lax.div(c - 1, jnp.int32(2))  # noqa: E731
+        c = take(lookup, (jnp.clip(level - 2, 0, lookup.shape[0] - 1),
+                          jnp.clip(half(cx), 0, lookup.shape[1] - 1),
+                          jnp.clip(half(cy), 0, lookup.shape[2] - 1)))
         shift = q * (N // 4)
         row = (row_base - shift) % N if random_phase else q
         # A class or row past the end of a view of the tables reads as missing.
         known = (c >= 0) & (c < index.shape[0])
-        k = jnp.where(known, index[jnp.clip(c, 0, index.shape[0] - 1), row], -1)
+        k = jnp.where(known, take(index, (jnp.clip(c, 0, index.shape[0] - 1), row)), -1)
         return jnp.where(k < pool.shape[0], k, -1), shift
 
     def worse(s, carry):
         worst, missing, dist = carry
-        code = dist[s]
+        code = take(dist, s)
         k, shift = locate(code)
         # The pool holds each row twice along psi, so a quarter-turned row is one slice.
-        values = jax.lax.dynamic_slice(pool, (jnp.maximum(k, 0), N - shift), (1, N)).reshape(N)
+        values = jax.lax.dynamic_slice(pool, (jnp.maximum(k, 0), N - shift), (1, N),
+                                       allow_negative_indices=False).reshape(N)
         return (jnp.maximum(worst, jnp.where(code >= 0, values, 0)),
                 missing | ((code >= 0) & (k < 0)), dist)
 
@@ -63,12 +68,12 @@ def trial_times(pool, index, lookup, distinct: tuple, multiplicity: tuple, count
         # The first of the smallest latest arrivals, as two plain minima: XLA's CPU argmin is
         # a reduction over value and index pairs, as dear as the rest of the times together.
         least = worst.min()
-        best = jnp.where(worst == least, jnp.arange(N), N).min() % N
+        best = jax.lax.rem(jnp.where(worst == least, jnp.arange(N), N).min(), jnp.int32(N))
 
         def flown(s, total):  # every mover of a class flies the same time
-            k, shift = locate(dist[s])
-            metres = speed * pool[jnp.maximum(k, 0), (best - shift) % N]
-            return total + jnp.round(metres * 10).astype(jnp.int32) * many[s]
+            k, shift = locate(take(dist, s))
+            metres = speed * take(pool, (jnp.maximum(k, 0), (best - shift) % N))
+            return total + jnp.round(metres * 10).astype(jnp.int32) * take(many, s)
 
         return least, jax.lax.fori_loop(0, count, flown, jnp.int32(0)), missing
 
