@@ -225,11 +225,7 @@ def _level(tables: Tables, occupant: list, level: int, trace: bool, lending: boo
     ``promote`` replaces step A (:func:`mcres.engine.state._promote_planned`, for a planned
     state with UAVs above level 1); it also returns the counts of UAVs above each cell.
     ``choice``: rule C by arrival (see :func:`_pick`)."""
-    if promote is None:
-        occupant, chosen, orphan, inside = _promote(tables, occupant, level, choice)
-        above = None
-    else:
-        occupant, chosen, orphan, inside, above = promote(tables, occupant, level)
+    occupant, chosen, orphan, inside, above = _step_a(tables, occupant, level, promote, choice)
     if lending:
         occupant, x1, lender_cell, x2 = _lend(tables, occupant, level, orphan, inside, trace,
                                               above, choice)
@@ -243,6 +239,15 @@ def _level(tables: Tables, occupant: list, level: int, trace: bool, lending: boo
     return occupant, ((chosen >= 0).sum(dtype=jnp.int32), x1, x2)
 
 
+def _step_a(tables: Tables, occupant: list, level: int, promote=None, choice=None):
+    """Step A at ``level``: :func:`_promote`, or ``promote`` for a planned state (which also
+    counts the UAVs above each cell; ``None`` here otherwise). Returns the grids, the id
+    promoted over each cell, the orphans, the UAVs inside each cell and those above."""
+    if promote is not None:
+        return promote(tables, occupant, level)
+    return *_promote(tables, occupant, level, choice), None
+
+
 def level_batch(tables: Tables, grids: list, level: int, lending: bool = True, promote=None,
                 selection: Selection | None = None, rows=None):
     """:func:`_level` untraced over a batch (grids with a leading trial axis; ``rows``: each
@@ -250,10 +255,8 @@ def level_batch(tables: Tables, grids: list, level: int, lending: bool = True, p
     directly (:func:`mcres.engine.lending.lend_batch`). The same results as vmapping
     :func:`_level`, for less tracing."""
     def step_a(grids, row):
-        if promote is not None:
-            return promote(tables, grids, level)
-        choice = None if selection is None else (selection, row)
-        return *_promote(tables, grids, level, choice), None
+        return _step_a(tables, grids, level, promote,
+                       None if selection is None else (selection, row))
 
     occupant, chosen, orphan, inside, above = jax.vmap(
         step_a, in_axes=(0, None if rows is None else 0))(grids, rows)
