@@ -4,8 +4,6 @@ one compile per sweep, the summary block, the gate's metrics."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
+from mcres.cli import main
 from mcres.config import Comms
 from mcres.engine.comms import comms_tables, run_heard
 from mcres.engine.failures import build_failure_tables, sampler
@@ -35,7 +34,7 @@ def test_everyone_linked_matches_the_plain_run(uh_config):
     model = _with(uh_config.with_run(trials=TRIALS), range_m=1e5, heartbeat_s=1,
                   timeout_beats=1)
     point = run_comms(model, TRIALS, seed=3, times=False)
-    plain = Simulator(Model(uh_config)).run_point(0, TRIALS, 3)
+    plain = Simulator(Model(uh_config), chunk_size=TRIALS).run_point(0, TRIALS, 3)
     assert point["trials"] == plain.trials == TRIALS
     assert point["success"] == plain.success
     assert point["covered_weight"] == plain.covered_weight
@@ -102,14 +101,17 @@ def test_a_comms_sweep_is_an_ordinary_sweep(uh_config):
     assert len(plain) == 4 and all(x == plain[0] for x in plain)
 
 
-def _run_check(tmp_path, config: dict) -> subprocess.CompletedProcess:
+def _run_check(tmp_path, config: dict, capsys) -> tuple[int, str, str]:
+    """``mcres check`` in this process (the programs of this worker's other tests at hand):
+    exit code, stdout, stderr."""
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(config))
-    return subprocess.run([sys.executable, "-m", "mcres.cli", "check", str(path), "--trials",
-                           "200"], capture_output=True, text=True)
+    code = main(["check", str(path), "--trials", "200"])
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
-def test_gate_judges_undetected_rate(tmp_path):
+def test_gate_judges_undetected_rate(tmp_path, capsys):
     from test_comms import CONFIGS
 
     config = yaml.safe_load((CONFIGS / "uh_radio.yaml").read_text())
@@ -117,17 +119,17 @@ def test_gate_judges_undetected_rate(tmp_path):
     config.pop("sweep")
     # Nobody is reached, nobody flies: the radio's recovery time is 0, so ">= 3 s" fails.
     config["expect"].append({"metric": "radio_recovery_time_p95", "op": ">=", "value": 3.0})
-    done = _run_check(tmp_path, config)
-    assert done.returncode == 1, done.stdout + done.stderr
-    lines = done.stdout.splitlines()
-    assert any("undetected_rate" in line and "FAIL" in line for line in lines), done.stdout
+    code, out, err = _run_check(tmp_path, config, capsys)
+    assert code == 1, out + err
+    lines = out.splitlines()
+    assert any("undetected_rate" in line and "FAIL" in line for line in lines), out
     assert any("radio_recovery_time_p95" in line and "FAIL" in line for line in lines)
     config.pop("comms")
-    done = _run_check(tmp_path, config)
-    assert done.returncode == 2 and "comms" in done.stderr
+    code, out, err = _run_check(tmp_path, config, capsys)
+    assert code == 2 and "comms" in err
 
 
-def test_summary_json_has_the_comms_block(tmp_path):
+def test_summary_json_has_the_comms_block(tmp_path, capsys):
     """`mcres run` of uh_radio.yaml's layout (two of its ranges and a coarse phase grid, to keep
     the test short): the comms block per sweep point and the report's table and range
     figure."""
@@ -140,9 +142,8 @@ def test_summary_json_has_the_comms_block(tmp_path):
     path = tmp_path / "radio.yaml"
     path.write_text(yaml.safe_dump(config))
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "mcres.cli", "run", str(path), "--trials",
-                           "64", "--out", str(out)], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    assert main(["run", str(path), "--trials", "64", "--out", str(out)]) == 0, \
+        capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     comms = summary["comms"]
     assert [p["range_m"] for p in comms["sweep"]["points"]] == [100, 1200]

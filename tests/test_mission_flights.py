@@ -262,10 +262,12 @@ def test_the_slot_tiers_change_no_result(timed_uh):
             program(model.tables, flights, times, jnp.float32(duration), grid, phase)))
 
     plain = run(slots=(), searches=(), upper=None)
-    # The default tiers, and the smallest ones together (each program compiles for seconds).
-    for tiers in ({}, {"slots": (1,), "searches": (1, 4), "upper": 3}):
-        for want, got in zip(plain, run(**tiers), strict=True):
-            np.testing.assert_array_equal(got, want)
+    # The smallest tiers take every branch (each program compiles for seconds); the default
+    # tiers' program is held to the host event by event
+    # (test_sortie_flights_match_the_host_event_by_event).
+    tiny = run(slots=(1,), searches=(1, 4), upper=3)
+    for want, got in zip(plain, tiny, strict=True):
+        np.testing.assert_array_equal(got, want)
 
 
 def test_earliest_arrivals_per_cell_are_the_leaves_own(timed_uh):

@@ -93,17 +93,20 @@ def short_uh(uh_config):
     return uh_config.model_copy(update={"sweep": sweep, "transitions": transitions})
 
 
+# The chunk sizes of this module's runs are few (each compiles its own program): 256 and 512.
+
+
 def test_same_seed_same_summary(short_uh):
-    a = simulate(short_uh, trials=3000, seed=11).summary()["points"]
-    b = simulate(short_uh, trials=3000, seed=11).summary()["points"]
-    c = simulate(short_uh, trials=3000, seed=12).summary()["points"]
+    a = simulate(short_uh, trials=3000, seed=11, chunk_size=512).summary()["points"]
+    b = simulate(short_uh, trials=3000, seed=11, chunk_size=512).summary()["points"]
+    c = simulate(short_uh, trials=3000, seed=12, chunk_size=512).summary()["points"]
     assert a == b
     assert a != c
 
 
 def test_chunk_size_does_not_change_integer_results(short_uh):
-    small = simulate(short_uh, trials=5000, seed=2, chunk_size=1000)
-    large = simulate(short_uh, trials=5000, seed=2, chunk_size=4096)
+    small = simulate(short_uh, trials=5000, seed=2, chunk_size=256)  # the last chunks short
+    large = simulate(short_uh, trials=5000, seed=2, chunk_size=512)
     assert integer_totals(small) == integer_totals(large)
 
 

@@ -116,7 +116,8 @@ def uh_run(uh_config):
     config = uh_config.model_copy(
         update={"sweep": uh_config.sweep.model_copy(update={"values": SWEEP_K}), "expect": [],
                 "transitions": uh_config.transitions.model_copy(update={"phase_grid": 72})})
-    return simulate(config, trials=300, seed=0, chunk_size=100)
+    # Three chunks, the last one short; of the size the report-cache tests use (one program).
+    return simulate(config, trials=300, seed=0, chunk_size=128)
 
 
 @pytest.fixture(scope="module")
