@@ -50,9 +50,9 @@ def _lend(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside:
     block, which makes its UAVs free and can keep it covered after the loan. ``choice``:
     ``(selection, row)``, rule C by arrival (:mod:`mcres.engine.selection`).
     """
-    carry = _carry(tables, occupant, level, orphan, inside, record, above,
-                   None if choice is None else choice[1])
-    out = _lend_loop(level, record)(_statics(tables, choice), carry)
+    selection, row = (None, None) if choice is None else choice
+    carry = _carry(tables, occupant, level, orphan, inside, record, above, row)
+    out = _lend_loop(level, record)(_statics(tables, selection), carry)
     return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
 
 
@@ -68,8 +68,7 @@ def lend_batch(tables: Tables, occupant: list, level: int, orphan: jax.Array,
     carry = jax.vmap(prepare, in_axes=(0, 0, 0, None if above is None else 0,
                                        None if rows is None else 0))(
         occupant[:level], orphan, inside, above, rows)
-    choice = None if selection is None else (selection, None)
-    out = _batched_loop(_statics(tables, choice), level, False, carry)
+    out = _batched_loop(_statics(tables, selection), level, False, carry)
     return list(out.grids) + occupant[level:], out.lent, out.lender, out.second
 
 
@@ -94,9 +93,9 @@ def _carry(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside
     return LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above, row)
 
 
-def _statics(tables: Tables, choice):
+def _statics(tables: Tables, selection):
     # The selection's tables travel beside the packing's: unbatched, never in the carry.
-    return tables if choice is None else (tables, choice[0])
+    return tables if selection is None else (tables, selection)
 
 
 @functools.cache
