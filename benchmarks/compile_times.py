@@ -54,6 +54,9 @@ def pytest_runtest_protocol(item, nextitem):
 
 def pytest_sessionfinish(session) -> None:
     # On a worker before it reports its end, so before the controller's summary reads it.
+    # An xdist controller runs no test: it has nothing to write.
+    if not _rows:
+        return
     name = os.environ.get("PYTEST_XDIST_WORKER", "main")
     FOLDER.mkdir(parents=True, exist_ok=True)
     (FOLDER / f"{name}.json").write_text(json.dumps(_rows))
