@@ -163,7 +163,7 @@ class Simulator:
         tables (:func:`codes_times`) is a program of its own, 1.9 s of a cold UH run's
         compile. A row has one value wherever it is read from, so the times are the same."""
         times = timing["times"]
-        self._growing = bool(times.missing.any())
+        self._growing = _any(times.missing)
         if self._growing:  # not built yet, or past the engine's view of the tables
             codes, row = jax.device_get((timing["codes"], timing["row"]))
             self.classes.fill(np.concatenate(codes, axis=1), row)
@@ -172,7 +172,7 @@ class Simulator:
             if again is not None and self.classes.count <= view[0] and \
                     self.classes.rows_built <= view[1]:
                 times = again()[3]["times"]
-                if not bool(times.missing.any()):
+                if not _any(times.missing):
                     return times
             times = codes_times(*self.classes.device(self._replicated), timing["codes"],
                                 timing["row"], **self.timing)
@@ -234,6 +234,12 @@ def _run_chunk(tables, ftables, params, key, index, trials, movers, arrivals, tr
     dict, the form :class:`~mcres.util.programs.SavedPrograms` saves programs of."""
     return run_chunk(tables, ftables, params, key, index, trials, movers, arrivals, **traced,
                      **static)
+
+
+def _any(flags: jax.Array) -> bool:
+    """Whether any of a chunk's flags is set, read on the host: ``flags.any()`` is a program
+    of its own, compiled in every cold run (0.1-0.2 s) for a few thousand booleans."""
+    return bool(np.asarray(flags).any())
 
 
 def point_params(point) -> dict:

@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..config import Base
@@ -127,9 +126,10 @@ def _words(motion: Motion, start, join_in) -> dict:
     word, case = [], []
     for lo in range(0, len(start), PATH_ROWS):
         hi = min(len(start), lo + PATH_ROWS)
-        path, _ = sample_paths(jnp.asarray(pad_rows(start[lo:hi], PATH_ROWS), jnp.float32),
-                               jnp.asarray(pad_rows(join_in[lo:hi], PATH_ROWS), jnp.float32),
-                               jnp.float32(motion.turn_radius), jnp.float32(motion.climb),
+        # float32 on the host: a conversion on the device is a program of its own (a
+        # compile in every cold report); the rounding is the same.
+        q0, q1 = (pad_rows(x[lo:hi], PATH_ROWS).astype(np.float32) for x in (start, join_in))
+        path, _ = sample_paths(q0, q1, np.float32(motion.turn_radius), np.float32(motion.climb),
                                n=PATH_SAMPLES)  # as the figures pass it: one trace, not two
         word.append(np.asarray(path.word)[: hi - lo])
         case.append(np.asarray(path.case)[: hi - lo])
@@ -146,8 +146,15 @@ def trial_phase(motion: Motion, seed: int, trial: int) -> float:
 
 
 def _phase_index(seed: int, trial: int, phase_grid: int) -> dict:
-    key = jax.random.fold_in(jax.random.key(seed), trial)
-    return {"index": failure_phase_index(key, phase_grid)}
+    # The key made as the Monte Carlo makes it (any seed), the trial an int32 as its index.
+    return {"index": _drawn_phase(jax.random.key(seed), np.int32(trial), phase_grid=phase_grid)}
+
+
+@functools.partial(jax.jit, static_argnames="phase_grid", compiler_options=RUN_FEW_TIMES)
+def _drawn_phase(key, trial, *, phase_grid):
+    # One small program, where the key's fold and the draw ran as two (two compiles in a
+    # cold report); integer arithmetic only, so the same index at any optimisation level.
+    return failure_phase_index(jax.random.fold_in(key, trial), phase_grid)
 
 
 def scenario_flights(motion: Motion, packing, level: list, cell: list, phi0: float) -> Flights:

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax
-import jax.numpy as jnp
 import matplotlib as mpl
 import numpy as np
 from matplotlib.collections import LineCollection
@@ -108,10 +107,9 @@ def _sampled(q0: np.ndarray, q1: np.ndarray, radius: float, climb: float, sample
     parts, poses = [], []
     for lo in range(0, len(q0), _PATH_BATCH):
         hi = min(len(q0), lo + _PATH_BATCH)
-        path, pose = jax.device_get(sample_paths(
-            jnp.asarray(pad_rows(q0[lo:hi], _PATH_BATCH), jnp.float32),
-            jnp.asarray(pad_rows(q1[lo:hi], _PATH_BATCH), jnp.float32),
-            jnp.float32(radius), jnp.float32(climb), n=samples))
+        a, b = (pad_rows(x[lo:hi], _PATH_BATCH).astype(np.float32) for x in (q0, q1))
+        path, pose = jax.device_get(sample_paths(a, b, np.float32(radius), np.float32(climb),
+                                                 n=samples))  # as _words: float32 on the host
         parts.append({name: np.asarray(a)[: hi - lo] for name, a in path._asdict().items()})
         poses.append(np.asarray(pose)[: hi - lo])
     fields = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import jax
@@ -145,13 +146,17 @@ def transits(run: SavedRun, example: Example) -> Transits | None:
     if not (model.timed and "recovery_time" in run.headline):
         return None
     motion = model.motion
-    phase = trial_phase(motion, run.config.run.seed, example.trial)
-    s = example.scenario
-    flights = scenario_flights(motion, model.packing, s.level, s.cell, phase)
+    with ThreadPoolExecutor(1) as pool:
+        # The deployment in a second thread: a cold report compiles its arrival search (more
+        # turns than the tables') while this one compiles the path program, each compile
+        # mostly on one core. The same programs either way, so the same flights.
+        planned = (pool.submit(model.deployment)
+                   if model.packing.n_leaves <= DEPLOYMENT_MAX_UAVS else None)
+        phase = trial_phase(motion, run.config.run.seed, example.trial)
+        s = example.scenario
+        flights = scenario_flights(motion, model.packing, s.level, s.cell, phase)
+        deployment = planned.result() if planned is not None else None
     base = default_base(run.config)
-    deployment = None
-    if model.packing.n_leaves <= DEPLOYMENT_MAX_UAVS:
-        deployment = model.deployment()
     # Every path a figure draws, sampled in one call (the figures get slices of it, and
     # draw from arrays alone): the example's drawn movers and its last, the deployment's.
     parts = [[flights.flights[i] for i in figures.subset(len(flights.flights))],
