@@ -165,6 +165,13 @@ def test_prepared_parts_give_the_same_report(run_dir, plain_report, prepared, tm
     assert _report(run_dir, tmp_path, "prepared", prepared=_done(prepared)) == plain_report
 
 
+def test_parts_prepared_from_the_runs_model_share_it(prepared):
+    # mcres run hands its own model to the thread: the packing is built once, not twice.
+    again = prepare(prepared.model)
+    assert again.model is prepared.model and again.config is prepared.config
+    assert again.example == prepared.example
+
+
 def test_parts_prepared_from_another_config_or_failed_are_not_used(run_dir, plain_report,
                                                                    prepared, tmp_path):
     other = prepare(prepared.config.with_run(seed=7))

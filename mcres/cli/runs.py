@@ -41,18 +41,23 @@ def cmd_run(args) -> int:
     preload = _preload("scipy.special", "pandas", *stats, after=compiled)
     from ..outputs.runs import write_run
     from ..sim.checkpoint import checkpoint_path
+    from ..sim.model import Model
     from ..sim.simulate import simulate
 
     writer = _start_processes(args)
-    prepared = _report_parts(config, preload) if writer and not args.no_report else None
+    started = time.perf_counter()
+    # One packing for the trials and the report's parts (a design sweep packs per point).
+    model = None if config.design else Model(config)
+    packing_s = time.perf_counter() - started
+    prepared = (_report_parts(model or config, preload) if writer and not args.no_report
+                else None)
     out = Path(args.out) if args.out else Path("reports") / config.name
     checkpoint = checkpoint_path(out) if args.num_processes is None else None
-    started = time.perf_counter()
     try:
-        result = simulate(config, progress=not args.quiet and writer, checkpoint=checkpoint,
-                          resume=args.resume, checkpoint_every=args.checkpoint_every,
-                          devices=_devices(args.devices), cache=cache,
-                          on_compiled=compiled.set)
+        result = simulate(model or config, progress=not args.quiet and writer,
+                          checkpoint=checkpoint, resume=args.resume,
+                          checkpoint_every=args.checkpoint_every, devices=_devices(args.devices),
+                          cache=cache, on_compiled=compiled.set)
     except KeyboardInterrupt:
         print(f"mcres: interrupted; the checkpoint is {checkpoint}: run again with --resume",
               file=sys.stderr)
@@ -62,8 +67,9 @@ def cmd_run(args) -> int:
     preload.join()  # its imports finished before the folder is written and the process leaves
     if not writer:
         return 0
-    result.provenance["timings_s"] = {"startup": round(started - _STARTED, 3),
-                                      **result.provenance["timings_s"]}
+    timings = result.provenance["timings_s"]
+    timings["packing"] = round(timings["packing"] + packing_s, 3)  # packed before simulate
+    result.provenance["timings_s"] = {"startup": round(started - _STARTED, 3), **timings}
     write_run(result, out, report=not args.no_report, prepared=prepared)
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)  # the run is complete: nothing to resume

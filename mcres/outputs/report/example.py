@@ -180,14 +180,15 @@ class Prepared:
     example: Example
 
 
-def prepare(config: Config) -> Prepared:
+def prepare(config: Config | Model) -> Prepared:
     """The report's config-only parts: ``mcres run`` calls it in a thread while the
-    simulation waits on XLA. The same function of the config as the report's own path
-    (:func:`example_scenario`), so the report's bytes do not change.
+    simulation waits on XLA, with the run's own model (one packing for both). The same
+    function of the config as the report's own path (:func:`example_scenario`), so the
+    report's bytes do not change.
 
     The flights (:func:`transits`) are left to the report: their programs, compiled in a
     cold run at the same time as the simulation's, made that run's compile phase 2.7 times
     longer and its peak memory 1.53 GB instead of 1.16 GB (UH, 10,000 trials, shared 2-core
     machine); warm, they are read from the cache folder in about 0.1 s anyway."""
-    model = Model(config)
-    return Prepared(config, model, example_scenario(model))
+    model = config if isinstance(config, Model) else Model(config)
+    return Prepared(model.config, model, example_scenario(model))
