@@ -32,6 +32,14 @@ def cmd_run(args) -> int:
     config = load_config(args.config).with_run(trials=args.trials, seed=args.seed,
                                                 chunk_size=args.chunk_size)
     cache = _prepare_jax(args, every_core=args.coordinator is None)
+    writer = _start_processes(args)  # before anything starts JAX's backend
+    if config.timed:  # the arrival search's programs compiled on the core start-up leaves idle
+        from ..geometry.packing import leaf_side
+        from ..transits.motion import Motion, warm_up
+
+        side = leaf_side(config.vehicle.min_loiter_radius, config.packing.levels,
+                         config.packing.leaf_side)
+        warm_up(Motion.of(config, side))
     # Imported once the chunk program is compiled: that compile is the cold run's peak
     # memory, and the 90 MB of these modules are not needed before the summary.
     compiled = threading.Event()
@@ -44,7 +52,6 @@ def cmd_run(args) -> int:
     from ..sim.model import Model
     from ..sim.simulate import simulate
 
-    writer = _start_processes(args)
     started = time.perf_counter()
     # One packing for the trials and the report's parts (a design sweep packs per point).
     model = None if config.design else Model(config)

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass
 from functools import partial
 
@@ -183,7 +184,7 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
     # the same two programs then serve the report's flights (no compile of their own).
     floor = max((motion.turns(lv) for lv in range(2, len(motion.radius) + 1)), default=1)
     devices = tuple(jax.local_devices())
-    rows, lengths, search = _spread(devices, N * OVERSAMPLE, N, turns or floor)
+    rows, lengths, search = _ready(devices, N * OVERSAMPLE, N, turns or floor)
     batch *= len(rows.mesh.devices.flat)
     for lo in range(0, len(centres), batch):
         hi = min(len(centres), lo + batch)
@@ -195,7 +196,7 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
             find = search
             if turns is None:  # enough for this batch, and no fewer than the tables search
                 need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / items[2])) / (2 * math.pi)))
-                find = _spread(devices, N * OVERSAMPLE, N, max(need, floor))[2]
+                find = _ready(devices, N * OVERSAMPLE, N, max(need, floor))[2]
             got = find(*items, D, *fixed, np.float32(motion.speed))
         # Collected one batch late: the next batch is dispatched first, so the devices do
         # not wait on the host between batches.
@@ -213,6 +214,53 @@ def _collect(out: tuple, got) -> None:
     if got is not None:
         for acc, x in zip(out, got[1]):
             acc.append(np.asarray(x)[: got[0]])
+
+
+#: The threads of :func:`warm_up` still compiling, by :func:`_spread`'s arguments.
+_warming: dict[tuple, threading.Thread] = {}
+
+
+def warm_up(motion: Motion) -> None:
+    """Compile, in a thread, the programs the class tables will build rows with (at every
+    number of turns their levels search), by running them once on a batch of zeros: a cold
+    run calls this at start-up, where its second core is otherwise idle, and the arrival
+    rows' first batch then finds them compiled (1.1 + 1.4 s of a cold UH run). The same
+    programs as without, so the same values; :func:`arrivals` waits for a warm-up of the
+    programs it calls, so that no program is compiled twice at once."""
+    devices = tuple(jax.local_devices())
+    N = motion.phase_grid
+    keys = [(devices, N * OVERSAMPLE, N, t) for t in
+            sorted({motion.turns(lv) for lv in range(2, len(motion.radius) + 1)})]
+    keys = [key for key in keys if key not in _warming]
+    if not keys:
+        return
+
+    def work() -> None:
+        fixed = (np.float32(motion.turn_radius), np.float32(motion.climb))
+        size = BATCH * len(devices)
+        zeros = (np.zeros((size, 4)), np.zeros((size, 2)), np.full(size, motion.radius[-1]),
+                 np.full(size, motion.altitude[-1]))
+        try:
+            for key in keys:
+                rows, lengths, search = _spread(*key)
+                items = jax.device_put(_batch(0, size, size, *zeros), rows)
+                jax.block_until_ready(search(*items, lengths(*items, *fixed), *fixed,
+                                             np.float32(motion.speed)))
+        except Exception:  # noqa: BLE001 -- a head start only: arrivals compiles what it needs
+            pass
+
+    thread = threading.Thread(target=work, name="mcres-arrival-programs", daemon=True)
+    for key in keys:
+        _warming[key] = thread
+    thread.start()
+
+
+def _ready(devices: tuple, samples: int, n_phase: int, turns: int):
+    """:func:`_spread`, once a :func:`warm_up` compiling those programs has finished."""
+    thread = _warming.get((devices, samples, n_phase, turns))
+    if thread is not None and thread is not threading.current_thread():
+        thread.join()
+    return _spread(devices, samples, n_phase, turns)
 
 
 @functools.cache
