@@ -222,9 +222,10 @@ _warming: dict[tuple, threading.Thread] = {}
 
 def warm_up(motion: Motion) -> None:
     """Compile, in a thread, the programs the class tables will build rows with (at every
-    number of turns their levels search), by running them once on a batch of zeros: a cold
-    run calls this at start-up, where its second core is otherwise idle, and the arrival
-    rows' first batch then finds them compiled (1.1 + 1.4 s of a cold UH run). The same
+    number of turns their levels search), by running them once on a batch of zeros:
+    ``mcres run`` calls this as soon as JAX is set up, beside its imports and packing (one
+    core's work), and the arrival rows' first batch then finds them compiled (1.1 + 1.4 s
+    of XLA in a cold UH run, which came beside the chunk program's compile). The same
     programs as without, so the same values; :func:`arrivals` waits for a warm-up of the
     programs it calls, so that no program is compiled twice at once."""
     devices = tuple(jax.local_devices())
