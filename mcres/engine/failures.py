@@ -18,6 +18,7 @@ from jax.extend.random import threefry_2x32
 
 from ..config import KOfN
 from ..geometry.packing import Packing
+from ..util.arrays import device_array
 
 
 @jax.tree_util.register_dataclass
@@ -37,9 +38,9 @@ def build_failure_tables(packing: Packing) -> FailureTables:
     triangles = np.array([np.asarray(t.exterior.coords)[:3] for t in pieces]) - packing.origin
     areas = shapely.area(pieces)
     return FailureTables(
-        centers=jnp.asarray((packing.centers(1) - packing.origin).astype(np.float32)),
-        triangles=jnp.asarray(triangles.astype(np.float32)),
-        cumulative_area=jnp.asarray((np.cumsum(areas) / areas.sum()).astype(np.float32)),
+        centers=device_array((packing.centers(1) - packing.origin).astype(np.float32)),
+        triangles=device_array(triangles.astype(np.float32)),
+        cumulative_area=device_array((np.cumsum(areas) / areas.sum()).astype(np.float32)),
         n=packing.n_leaves,
     )
 

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..geometry.packing import NEIGHBOUR_OFFSETS, Packing
+from ..util.arrays import device_array
 
 
 def _big(dtype) -> int:
@@ -140,19 +141,19 @@ def build_tables(packing: Packing) -> Tables:
 
     # 16-bit ids, counts and keys halve the memory the engine streams through, when they fit.
     dtype = np.int16 if max(n, 2 * max(n_ranks, default=0)) < _big(np.int16) else np.int32
-    lend_rank = [tuple(jnp.asarray(r.astype(dtype)) for r in level) for level in lend_rank]
-    self_rank = [tuple(jnp.asarray(r.astype(dtype)) for r in level) for level in self_rank]
+    lend_rank = [tuple(device_array(r.astype(dtype)) for r in level) for level in lend_rank]
+    self_rank = [tuple(device_array(r.astype(dtype)) for r in level) for level in self_rank]
     leaf_rm = ij[:, 1] * leaf_index.shape[1] + ij[:, 0]
     return Tables(
-        exists=tuple(jnp.asarray(quad(e, lv)) for lv, e in enumerate(exists, start=1)),
-        leaf_id=jnp.asarray(quad(leaf_index.astype(dtype), 1)),
-        leaf_pos=jnp.asarray(to_quad[0][leaf_rm].astype(np.int32)),
-        weight=jnp.asarray(quad(weight, 1)),
+        exists=tuple(device_array(quad(e, lv)) for lv, e in enumerate(exists, start=1)),
+        leaf_id=device_array(quad(leaf_index.astype(dtype), 1)),
+        leaf_pos=device_array(to_quad[0][leaf_rm].astype(np.int32)),
+        weight=device_array(quad(weight, 1)),
         self_rank=tuple(self_rank),
         lend_rank=tuple(lend_rank),
-        to_quad=tuple(jnp.asarray(t.astype(np.int32)) for t in to_quad),
-        address=tuple(jnp.asarray(a) for a in address),
-        from_quad=tuple(jnp.asarray(q) for q in from_quad),
+        to_quad=tuple(device_array(t.astype(np.int32)) for t in to_quad),
+        address=tuple(device_array(a) for a in address),
+        from_quad=tuple(device_array(q) for q in from_quad),
         levels=levels,
         roots=(roots[1], roots[0]),
         n=n,

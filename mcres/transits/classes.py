@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..util.arrays import device_array
 from ..util.files import write_npz
 from ..util.memory import release_free_memory
 from .motion import BATCH, Motion, arrivals, break_off
@@ -87,14 +88,14 @@ def build_mover_tables(packing, tables) -> MoverTables:
         ij = packing.cells[level - 1]
         cols = packing.grid_shape(level)[1]
         to_quad = np.asarray(tables.to_quad[level - 1])
-        pos.append(jnp.asarray(to_quad[ij[:, 1] * cols + ij[:, 0]].astype(np.int32)))
+        pos.append(device_array(to_quad[ij[:, 1] * cols + ij[:, 0]].astype(np.int32)))
         scale = 2 ** (level - 1)
-        cx.append(jnp.asarray(((2 * ij[:, 0] + 1) * scale).astype(np.int32)))
-        cy.append(jnp.asarray(((2 * ij[:, 1] + 1) * scale).astype(np.int32)))
+        cx.append(device_array(((2 * ij[:, 0] + 1) * scale).astype(np.int32)))
+        cy.append(device_array(((2 * ij[:, 1] + 1) * scale).astype(np.int32)))
     leaves = packing.cells[0]
     return MoverTables(tuple(pos), tuple(cx), tuple(cy),
-                       jnp.asarray((2 * leaves[:, 0] + 1).astype(np.int32)),
-                       jnp.asarray((2 * leaves[:, 1] + 1).astype(np.int32)), packing.levels)
+                       device_array((2 * leaves[:, 0] + 1).astype(np.int32)),
+                       device_array((2 * leaves[:, 1] + 1).astype(np.int32)), packing.levels)
 
 
 def level_codes(mt: MoverTables, k: int, occupant: jax.Array) -> jax.Array:
