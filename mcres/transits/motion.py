@@ -195,7 +195,10 @@ def arrivals(motion: Motion, start, centres, levels, turns: int | None = None,
             D = lengths(*items, *fixed)
             find = search
             if turns is None:  # enough for this batch, and no fewer than the tables search
-                need = power_of_two(2 + math.ceil(float(jnp.max(jnp.max(D, axis=1) / items[2])) / (2 * math.pi)))
+                # On the host (float32 as on the device): there each operation was a
+                # program of its own, compiled in every cold report.
+                widest = (np.asarray(D).max(axis=1) / np.asarray(items[2])).max()
+                need = power_of_two(2 + math.ceil(float(widest) / (2 * math.pi)))
                 find = _ready(devices, N * OVERSAMPLE, N, max(need, floor))[2]
             got = find(*items, D, *fixed, np.float32(motion.speed))
         # Collected one batch late: the next batch is dispatched first, so the devices do
