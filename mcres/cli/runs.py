@@ -34,12 +34,10 @@ def cmd_run(args) -> int:
     cache = _prepare_jax(args, every_core=args.coordinator is None)
     writer = _start_processes(args)  # before anything starts JAX's backend
     if config.timed:  # the arrival search's programs compiled on the core start-up leaves idle
-        from ..geometry.packing import leaf_side
+        from ..geometry.packing import config_leaf_side
         from ..transits.motion import Motion, warm_up
 
-        side = leaf_side(config.vehicle.min_loiter_radius, config.packing.levels,
-                         config.packing.leaf_side)
-        warm_up(Motion.of(config, side))
+        warm_up(Motion.of(config, config_leaf_side(config)))
     # Imported once the chunk program is compiled: that compile is the cold run's peak
     # memory, and the 90 MB of these modules are not needed before the summary.
     compiled = threading.Event()

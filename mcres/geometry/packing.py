@@ -94,6 +94,12 @@ def leaf_side(r_min: float, levels: int, rule: str) -> float:
     return side
 
 
+def config_leaf_side(config: Config) -> float:
+    """The leaf side ``a`` of ``config``'s packing (:func:`leaf_side`), known before packing."""
+    return leaf_side(config.vehicle.min_loiter_radius, config.packing.levels,
+                     config.packing.leaf_side)
+
+
 @dataclass(frozen=True, eq=False)
 class Packing:
     """Deployed leaves and the cells above them.
@@ -210,7 +216,7 @@ def build_packing(config: Config) -> Packing:
     polygon = area_polygon(area)
     levels = config.packing.levels
     r_min = config.vehicle.min_loiter_radius
-    a = leaf_side(r_min, levels, config.packing.leaf_side)
+    a = config_leaf_side(config)
     footprints = check_footprints(config.vehicle, a, levels)
     xs, ys = np.asarray(area.x), np.asarray(area.y)
     m = float(min(xs.min(), ys.min()))
