@@ -120,21 +120,30 @@ def _arrivals(motion: Motion, start, centres, levels) -> dict:
 def _words(motion: Motion, start, join_in) -> dict:
     """The Dubins word and altitude case of the shortest airplane path from each ``start``
     pose to its ``join_in`` pose (B, 4 each, one local frame)."""
-    # Batches of one size: one program for a scenario's movers and the deployment alike (a
-    # size per call traced and loaded the big path program twice per report), the program
-    # that samples the figures' paths (its poses are not needed here).
-    word, case = [], []
-    for lo in range(0, len(start), PATH_ROWS):
-        hi = min(len(start), lo + PATH_ROWS)
+    # The program that samples the figures' paths, at their sample count: one program for a
+    # scenario's movers, the deployment and the figures (its poses are not needed here).
+    paths = sampled_paths(start, join_in, motion.turn_radius, motion.climb)
+    return {"word": paths["word"], "case": paths["case"]}
+
+
+def sampled_paths(q0: np.ndarray, q1: np.ndarray, radius: float, climb: float,
+                  samples: int = PATH_SAMPLES) -> dict:
+    """The airplane paths from poses ``q0`` to ``q1`` (F >= 1, 4) and ``samples`` poses along
+    each, by :func:`sample_paths` in batches of :data:`PATH_ROWS` (one size: a size per call
+    traced and loaded the big path program twice per report): the path's fields and
+    ``poses``."""
+    parts, poses = [], []
+    for lo in range(0, len(q0), PATH_ROWS):
+        hi = min(len(q0), lo + PATH_ROWS)
         # float32 on the host: a conversion on the device is a program of its own (a
         # compile in every cold report); the rounding is the same.
-        q0, q1 = (pad_rows(x[lo:hi], PATH_ROWS).astype(np.float32) for x in (start, join_in))
-        path, _ = sample_paths(q0, q1, np.float32(motion.turn_radius), np.float32(motion.climb),
-                               n=PATH_SAMPLES)  # as the figures pass it: one trace, not two
-        word.append(np.asarray(path.word)[: hi - lo])
-        case.append(np.asarray(path.case)[: hi - lo])
-    word, case = np.concatenate(word), np.concatenate(case)
-    return {"word": word, "case": case}
+        a, b = (pad_rows(x[lo:hi], PATH_ROWS).astype(np.float32) for x in (q0, q1))
+        path, pose = jax.device_get(sample_paths(a, b, np.float32(radius), np.float32(climb),
+                                                 n=samples))
+        parts.append({name: np.asarray(v)[: hi - lo] for name, v in path._asdict().items()})
+        poses.append(np.asarray(pose)[: hi - lo])
+    fields = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    return {**fields, "poses": np.concatenate(poses)}
 
 
 def trial_phase(motion: Motion, seed: int, trial: int) -> float:

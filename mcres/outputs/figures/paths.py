@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
 import matplotlib as mpl
 import numpy as np
 from matplotlib.collections import LineCollection
@@ -17,9 +16,8 @@ from ...config import Base
 from ...geometry.airplane import CASES
 from ...geometry.dubins import WORDS
 from ...geometry.packing import Packing
-from ...transits.flights import PATH_ROWS, PATH_SAMPLES, Flight, Flights, sample_paths
+from ...transits.flights import PATH_ROWS, PATH_SAMPLES, Flight, Flights, sampled_paths
 from ...transits.motion import Motion
-from ...util.arrays import pad_rows
 from ...util.saved_arrays import saved_arrays
 from .style import _add_circles, _draw_area, _figure, _frame_map, _styled, level_colour
 
@@ -83,7 +81,7 @@ def flight_paths(motion: Motion, flights: list, samples: int = PATH_SAMPLES) -> 
     origin = q0[:, :2].copy()
     q0[:, :2] -= origin
     q1[:, :2] -= origin
-    sampled = saved_arrays("flight_paths", _sampled, q0, q1, float(motion.turn_radius),
+    sampled = saved_arrays("flight_paths", sampled_paths, q0, q1, float(motion.turn_radius),
                            float(motion.climb), samples)
     poses = sampled["poses"].astype(float)
     poses[..., :2] += origin[:, None, :]
@@ -99,21 +97,6 @@ def flight_paths(motion: Motion, flights: list, samples: int = PATH_SAMPLES) -> 
     return FlightPaths(list(flights), poses, pieces, [WORDS[int(w)] for w in sampled["word"]],
                        [CASES[int(c)] for c in sampled["case"]], radius, sampled["helix_turns"],
                        sampled["climb_angle"].astype(float))
-
-
-def _sampled(q0: np.ndarray, q1: np.ndarray, radius: float, climb: float, samples: int) -> dict:
-    """The airplane paths from poses ``q0`` to ``q1`` (F, 4, float32 exact) and ``samples``
-    poses along each, in batches of :data:`_PATH_BATCH`: the path's fields and ``poses``."""
-    parts, poses = [], []
-    for lo in range(0, len(q0), _PATH_BATCH):
-        hi = min(len(q0), lo + _PATH_BATCH)
-        a, b = (pad_rows(x[lo:hi], _PATH_BATCH).astype(np.float32) for x in (q0, q1))
-        path, pose = jax.device_get(sample_paths(a, b, np.float32(radius), np.float32(climb),
-                                                 n=samples))  # as _words: float32 on the host
-        parts.append({name: np.asarray(a)[: hi - lo] for name, a in path._asdict().items()})
-        poses.append(np.asarray(pose)[: hi - lo])
-    fields = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-    return {**fields, "poses": np.concatenate(poses)}
 
 
 def flight_paths_of(motion: Motion, parts: list[list],
