@@ -193,3 +193,33 @@ def test_a_mover_still_in_flight_breaks_off_where_it_joins(uh_model):
                 checked += 1
             last[f.uav] = (t, f)
     assert checked >= 2
+
+
+@pytest.mark.parametrize("name", ["uh_model", "campus_model"])
+def test_an_orphan_may_borrow_only_beside_two_uavs(name, request):
+    """From a planned state the lending loop visits only the orphans that have a neighbour
+    (edge or corner) with two UAVs or more (engine.lending.may_borrow): against a plain
+    scan of the row-major grid, over random counts at every level."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from mcres.engine.lending import may_borrow
+    from mcres.engine.tables import quad_order
+    from mcres.geometry.packing import NEIGHBOUR_OFFSETS
+
+    model = request.getfixturevalue(name)
+    packing, tables = model.packing, model.tables
+    rng = np.random.default_rng(4)
+    for level in range(2, packing.levels + 1):
+        rows, cols = packing.grid_shape(level)
+        for _ in range(4):
+            counts = rng.integers(0, 3, size=(rows, cols))
+            want = np.zeros((rows, cols), bool)
+            for j in range(rows):
+                for i in range(cols):
+                    want[j, i] = any(0 <= j + dj < rows and 0 <= i + di < cols
+                                     and counts[j + dj, i + di] >= 2
+                                     for di, dj in NEIGHBOUR_OFFSETS)
+            quad = lambda g: quad_order(g, packing.levels, level, packing.roots).ravel()  # noqa: E731
+            got = may_borrow(tables, level, jnp.asarray(quad(counts).astype(tables.dtype)))
+            assert np.array_equal(np.asarray(got), quad(want)), level

@@ -77,8 +77,10 @@ def _carry(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside
     """One trial's :class:`LendCarry` before its first orphan."""
     # Orphans and counts stay in quadtree-major order: the loop finds the next orphan in cell
     # order through each cell's row-major index (a table). Reordering them to row-major first
-    # costs a gather per call, and filtering out the orphans with no possible lender a pass
-    # over the neighbours; both cost more than the loop steps they save.
+    # costs a gather per call, more than the loop steps it saves. A fresh fleet's orphans are
+    # few and mostly can borrow, so it visits them all; a sortie's rules visit again, at
+    # every event, every orphan that found no lender before, so there the orphans without a
+    # possible lender are left out first (:func:`may_borrow`).
     cells = orphan.size
     orphan, inside = orphan.ravel(), inside.ravel()
     dtype = occupant[0].dtype
@@ -87,10 +89,24 @@ def _carry(tables: Tables, occupant: list, level: int, orphan: jax.Array, inside
         records = (none, jnp.full((cells,), -1, jnp.int32), none)
     else:
         records = (jnp.int32(0), jnp.int32(0), jnp.int32(0))
-    first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
     if above is not None:
         above = above.ravel()
+        orphan = orphan & may_borrow(tables, level, inside)
+    first = jnp.where(orphan, tables.from_quad[level - 2], cells).min()
     return LendCarry(tuple(occupant[:level]), inside, orphan, first, *records, above, row)
+
+
+def may_borrow(tables: Tables, level: int, inside: jax.Array) -> jax.Array:
+    """Per flat quadtree-major cell: whether a neighbour holds two UAVs or more (``inside``,
+    the counts at the loop's start). Loans only lower a lender's count and give an orphan
+    one, so an orphan without such a neighbour now gets none in this step: its visit would
+    change nothing."""
+    scale = 2 ** (tables.levels + 1 - level)
+    rows, cols = tables.roots[0] * scale, tables.roots[1] * scale
+    rich = jnp.pad(take(inside, tables.to_quad[level - 1]).reshape(rows, cols) >= 2, 1)
+    near = functools.reduce(jnp.logical_or, [
+        rich[1 + dj:1 + dj + rows, 1 + di:1 + di + cols] for di, dj in NEIGHBOUR_OFFSETS])
+    return take(near.ravel(), tables.from_quad[level - 2])
 
 
 def _statics(tables: Tables, selection):
