@@ -147,9 +147,12 @@ def legs(ft: FlightTables, N: int, mover, before, after, arrive, refs, now, dela
 
 def choose_refs(ft: FlightTables, N: int, g: Legs, refs):
     """Level references for the levels without one that this event's movers reach."""
-    cols = (jnp.arange(N)[None, :] + g.base[:, None]) % N  # (n, candidate)
-    k = jnp.maximum(g.cls, 0)
-    times = g.brk[:, None] + ft.table[k[:, None], g.row[:, None], cols]
+    # A candidate reference c puts a mover's destination column at (c + base) mod N: its
+    # whole break-off row rotated by base. One row read per mover and a slice of it twice
+    # over cost less than a gather of every (mover, candidate) element.
+    rows = ft.table[jnp.maximum(g.cls, 0), g.row]  # (n, N)
+    turn = lambda r, b: jax.lax.dynamic_slice(jnp.concatenate([r, r]), (b % N,), (N,))  # noqa: E731
+    times = g.brk[:, None] + jax.vmap(turn)(rows, g.base)  # (n, candidate)
     for level in range(2, refs.shape[0] + 1):
         mine = g.mover & (g.to == level)
         latest = jnp.where(mine[:, None], times, -jnp.inf).max(axis=0)
