@@ -84,9 +84,10 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
     rules move UAVs only onto uncovered cells, so once every leaf is covered the levels
     above have nothing to do (as in :func:`mcres.engine.rules.recover_batch`).
 
-    ``upper``: with it, levels 3 and up run only for the trials that still have an uncovered
-    leaf after level 2, gathered ``upper`` at a time: in a sortie's event most trials are
-    covered again at level 2, and a level costs the same for every trial it runs for.
+    ``upper``: with it, level 2 runs for the whole batch, and levels 3 and up only for the
+    trials that still have an uncovered leaf after it, gathered ``upper`` at a time: in a
+    sortie's event most trials are covered again at level 2, and a level costs the same for
+    every trial it runs for.
     """
     L = tables.levels
     remove = jax.vmap(functools.partial(remove_failed, tables))
@@ -108,32 +109,44 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
     grids = remove(list(occupant), failed)
     size = failed.shape[0]
     moves = jnp.zeros((size, 3), jnp.int32)
+    finish = jax.vmap(functools.partial(_finish, tables))
     if upper is None or L < 3 or upper >= size:
         grids, moves = from_level(2, grids, moves)
-    else:
-        grids, moves = from_level(2, grids, moves, last=2)
-        grids, moves = _upper(grids, moves, open_leaf(grids), upper,
-                              lambda g, m: from_level(3, g, m))
-    return grids, jax.vmap(functools.partial(_finish, tables))(failed, grids, moves)
+        return grids, finish(failed, grids, moves)
+    # Level 2 without a test: at an event some trial of the batch nearly always needs it,
+    # and on a covered state it moves nobody. Its leaf levels serve the test for the levels
+    # above and the outcome, and are worked out again only for the trials those levels ran.
+    grids, counts = level_batch(tables, grids, 2, promote=_promote_planned)
+    moves = moves + jnp.stack(counts, axis=-1)
+    deepest = leaf_levels(grids)
+    need = (tables.exists[0] & (deepest == 0)).any(axis=tuple(range(1, deepest.ndim)))
+
+    def levels(grids, moves):
+        grids, moves = from_level(3, grids, moves)
+        return grids, moves, leaf_levels(grids)
+
+    grids, moves, deepest = _upper(grids, moves, deepest, need, upper, levels)
+    return grids, finish(failed, grids, moves, deepest)
 
 
-def _upper(grids: list, moves, need, upper: int, levels):
-    """``levels`` (the rules from level 3 on, over a batch) for the trials ``need`` only,
-    ``upper`` of them at a time: gathered, run, put back."""
+def _upper(grids: list, moves, deepest, need, upper: int, levels):
+    """``levels`` (the rules from level 3 on over a batch, returning its grids, moves and
+    leaf levels) for the trials ``need`` only, ``upper`` of them at a time: gathered, run,
+    put back."""
     size = need.shape[0]
 
     def step(carry):
-        grids, moves, done = carry
+        grids, moves, deepest, done = carry
         take = first(need & ~done, upper)  # past the trials left: size, dropped
         k = jnp.minimum(take, size - 1)
-        sub, more = levels([g[k] for g in grids], jnp.zeros((upper, 3), jnp.int32))
+        sub, more, ll = levels([g[k] for g in grids], jnp.zeros((upper, 3), jnp.int32))
         grids = [g.at[take].set(x, mode="drop") for g, x in zip(grids, sub)]
         return (grids, moves.at[take].add(more, mode="drop"),
-                done.at[take].set(True, mode="drop"))
+                deepest.at[take].set(ll, mode="drop"), done.at[take].set(True, mode="drop"))
 
-    grids, moves, _ = jax.lax.while_loop(lambda c: (need & ~c[2]).any(), step,
-                                         (grids, moves, jnp.zeros(size, bool)))
-    return grids, moves
+    grids, moves, deepest, _ = jax.lax.while_loop(
+        lambda c: (need & ~c[3]).any(), step, (grids, moves, deepest, jnp.zeros(size, bool)))
+    return grids, moves, deepest
 
 
 def state_grids(packing: Packing, tables: Tables, level, cell) -> list[np.ndarray]:
