@@ -131,7 +131,7 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
         go = pending(c)
         now = jnp.where(c.known, jnp.inf, times).min(axis=1)
         known = c.known | ((times == now[:, None]) & go[:, None])
-        grids, out = advance_batch(tables, c.grids, known, upper)
+        grids, out = advance_batch(tables, c.grids, known, upper, new=known & ~c.known)
         new = jax.vmap(record)(c._replace(known=known), now, grids, out)
         pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         return jax.tree.map(pick, new, c)

@@ -184,7 +184,7 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
         now = jnp.where(c.known, jnp.inf, times).min(axis=1)
         known = c.known | ((times == now[:, None]) & go[:, None])
         closed = _close(tables, grid, c, now, now)
-        grids, out = advance_batch(tables, c.grids, known, upper)
+        grids, out = advance_batch(tables, c.grids, known, upper, new=known & ~c.known)
         moved = jax.vmap(fl.moved)(c.grids, grids)
         # Most events move one or two UAVs: they are gathered into a few slots (a slot per
         # cell only when some trial of the batch moves more) before their legs are worked out.

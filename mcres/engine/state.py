@@ -69,6 +69,18 @@ def recover_state(tables: Tables, occupant: list, failed: jax.Array,
     return _recover(tables, failed, trace, occupant=grids, promote=_promote_planned)
 
 
+def _remove_new(tables: Tables, occupant: list, new: jax.Array) -> list:
+    """A batch's grids without the UAVs ``new`` (B, n). Most events fail one UAV per trial:
+    then a comparison with its id, else a lookup per cell (:func:`remove_failed`)."""
+    def one(grids):
+        uid = jnp.where(new, jnp.arange(tables.n), -2).max(axis=1).astype(grids[0].dtype)
+        return [jnp.where(g == uid.reshape((-1,) + (1,) * (g.ndim - 1)), -1, g) for g in grids]
+
+    many = jax.vmap(functools.partial(remove_failed, tables))
+    return jax.lax.cond((new.sum(axis=1) <= 1).all(), one, lambda g: many(g, new),
+                        list(occupant))
+
+
 #: Trials gathered per pass of levels 3 and up in a sortie's event (:func:`advance_batch`'s
 #: ``upper``): few of a batch need them at an event, and a pass costs the same for every
 #: trial in it; 32 was the fastest measured (CHANGELOG).
@@ -76,7 +88,8 @@ UPPER_SLOTS = 32
 
 
 def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
-                  upper: int | None = None) -> tuple[list, Outcome]:
+                  upper: int | None = None, new: jax.Array | None = None
+                  ) -> tuple[list, Outcome]:
     """:func:`recover_state` untraced over a batch (grids and ``failed`` with a leading trial
     axis), returning the whole new state (level 1 included) and the outcomes.
 
@@ -106,7 +119,7 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
 
         return jax.lax.cond(open_leaf(grids).any(), run, lambda args: args, (grids, moves))
 
-    grids = remove(list(occupant), failed)
+    grids = remove(list(occupant), failed) if new is None else _remove_new(tables, occupant, new)
     size = failed.shape[0]
     moves = jnp.zeros((size, 3), jnp.int32)
     finish = jax.vmap(functools.partial(_finish, tables))
