@@ -108,9 +108,10 @@ def moved(before: list, after: list) -> jax.Array:
     movers are exactly the new occupants of the cells above level 1 whose occupant changed:
     a comparison over those cells, with no scatter of every UAV's planned position.
     """
-    old = jnp.concatenate([g.ravel() for g in before[1:]]).astype(jnp.int32)
-    new = jnp.concatenate([g.ravel() for g in after[1:]]).astype(jnp.int32)
-    return jnp.where((new >= 0) & (new != old), new, -1)
+    # Compared level by level, then joined: the comparison of the joined grids fused into the
+    # join, which XLA ran about six times slower per cell.
+    sent = [jnp.where((a >= 0) & (a != b), a, -1).ravel() for b, a in zip(before[1:], after[1:])]
+    return jnp.concatenate(sent).astype(jnp.int32)
 
 
 class Legs(NamedTuple):
