@@ -100,7 +100,8 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
     ``upper``: with it, level 2 runs for the whole batch, and levels 3 and up only for the
     trials that still have an uncovered leaf after it, gathered ``upper`` at a time: in a
     sortie's event most trials are covered again at level 2, and a level costs the same for
-    every trial it runs for.
+    every trial it runs for. ``new``: the failures of ``failed`` still in ``occupant`` (at a
+    sortie's event, its own: the planned state lacks the earlier ones); None: all of them.
     """
     L = tables.levels
     remove = jax.vmap(functools.partial(remove_failed, tables))
