@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..util.arrays import device_array
 from .tables import Tables, quad_order
 
 
@@ -49,10 +50,10 @@ def build_flight_tables(packing, tables: Tables, sortie_tables) -> FlightTables:
         rows, cols = packing.grid_shape(lv)
         s = 2 ** (lv - 1)
         jj, ii = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-        xs.append(jnp.asarray(quad_order((2 * ii + 1) * s, L, lv, packing.roots), jnp.int32))
-        ys.append(jnp.asarray(quad_order((2 * jj + 1) * s, L, lv, packing.roots), jnp.int32))
-    return FlightTables(jnp.asarray(sortie_tables.table), jnp.asarray(sortie_tables.lookup),
-                        jnp.asarray(rates(sortie_tables.motion)), tuple(xs), tuple(ys))
+        xs.append(device_array(quad_order((2 * ii + 1) * s, L, lv, packing.roots).astype(np.int32)))
+        ys.append(device_array(quad_order((2 * jj + 1) * s, L, lv, packing.roots).astype(np.int32)))
+    return FlightTables(device_array(sortie_tables.table), device_array(sortie_tables.lookup),
+                        device_array(rates(sortie_tables.motion)), tuple(xs), tuple(ys))
 
 
 def positions(ft: FlightTables, n: int, grids: list, leaf_pos: jax.Array):

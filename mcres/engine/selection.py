@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..util.arrays import device_array
 from .quadtree import _choose, _spread
 from .tables import Tables
 
@@ -44,18 +45,18 @@ def build_selection(packing, tables: Tables, keys: list) -> Selection:
     from .tables import quad_order
 
     values = np.unique(np.concatenate([k.ravel() for k in keys])) if keys else np.zeros(1)
-    rank = tuple(jnp.asarray(np.searchsorted(values, k).astype(np.int32)) for k in keys)
+    rank = tuple(device_array(np.searchsorted(values, k).astype(np.int32)) for k in keys)
     centre_x, centre_y = [], []
     for level in range(2, packing.levels + 1):
         rows, cols = packing.grid_shape(level)
         j, i = np.indices((rows, cols))
         scale = 2 ** (level - 1)
         for out, v in ((centre_x, i), (centre_y, j)):
-            out.append(jnp.asarray(quad_order((2 * v + 1) * scale, packing.levels, level,
-                                              packing.roots).astype(np.int32)))
+            out.append(device_array(quad_order((2 * v + 1) * scale, packing.levels, level,
+                                               packing.roots).astype(np.int32)))
     leaves = packing.cells[0]
-    return Selection(rank, jnp.asarray((2 * leaves[:, 0] + 1).astype(np.int32)),
-                     jnp.asarray((2 * leaves[:, 1] + 1).astype(np.int32)), tuple(centre_x),
+    return Selection(rank, device_array((2 * leaves[:, 0] + 1).astype(np.int32)),
+                     device_array((2 * leaves[:, 1] + 1).astype(np.int32)), tuple(centre_x),
                      tuple(centre_y), tuple((k.shape[1] - 1) for k in keys), len(values))
 
 
