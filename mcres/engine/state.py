@@ -106,8 +106,10 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
     L = tables.levels
     remove = jax.vmap(functools.partial(remove_failed, tables))
     leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
-    open_leaf = lambda grids: (tables.exists[0] & (leaf_levels(grids) == 0)).any(  # noqa: E731
-        axis=tuple(range(1, 1 + tables.exists[0].ndim)))
+    def uncovered(deepest):  # per trial: a deployed leaf with no level over it
+        return (tables.exists[0] & (deepest == 0)).any(axis=tuple(range(1, deepest.ndim)))
+
+    open_leaf = lambda grids: uncovered(leaf_levels(grids))  # noqa: E731
 
     def from_level(level: int, grids: list, moves: jax.Array, last: int = L):
         if level > last:
@@ -133,7 +135,7 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
     grids, counts = level_batch(tables, grids, 2, promote=_promote_planned)
     moves = moves + jnp.stack(counts, axis=-1)
     deepest = leaf_levels(grids)
-    need = (tables.exists[0] & (deepest == 0)).any(axis=tuple(range(1, deepest.ndim)))
+    need = uncovered(deepest)
 
     def levels(grids, moves):
         grids, moves = from_level(3, grids, moves)
