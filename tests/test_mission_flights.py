@@ -178,13 +178,21 @@ def test_flights_delay_coverage_but_not_the_plan(tmp_path):
     from mcres.sim.mission import mission_summary, run_mission
     from mcres.sim.model import Model
 
-    blocks = {}
+    blocks, models = {}, {}
     for timed in ("true", "false"):
-        model = Model(parse_config(SMALL.replace("TIMED", timed)))
+        model = models[timed] = Model(parse_config(SMALL.replace("TIMED", timed)))
         total = model.tables.total_weight
         totals = run_mission(model, cache=tmp_path)
         blocks[timed] = mission_summary(model.config, totals, total,
                                         total * 2 ** (model.tables.levels - 1))
+    # A second run on the same model reuses the flight tables already on its devices.
+    model = models["true"]
+    placed = next(iter(model.__dict__["_sortie_flights"].values()))
+    again = mission_summary(model.config, run_mission(model, cache=tmp_path), total,
+                            total * 2 ** (model.tables.levels - 1))
+    untimed = lambda block: {k: v for k, v in block.items() if k != "trials_per_s"}  # noqa: E731
+    assert untimed(again) == untimed(blocks["true"])
+    assert next(iter(model.__dict__["_sortie_flights"].values())) is placed
     timed, plain = blocks["true"], blocks["false"]
     assert (timed["transits"], plain["transits"]) == ("timed", "instantaneous")
     assert plain["recovery_time"] is None

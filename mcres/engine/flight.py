@@ -40,8 +40,9 @@ class FlightTables(NamedTuple):
     cell_y: tuple
 
 
-def build_flight_tables(packing, tables: Tables, sortie_tables) -> FlightTables:
-    """Device arrays of :class:`~mcres.transits.sortie_tables.SortieTables`."""
+def build_flight_tables(packing, tables: Tables, sortie_tables, where=None) -> FlightTables:
+    """Device arrays of :class:`~mcres.transits.sortie_tables.SortieTables`, on the default
+    device or on ``where`` (a device or sharding)."""
     from ..transits.sortie_tables import rates
 
     L = packing.levels
@@ -50,10 +51,12 @@ def build_flight_tables(packing, tables: Tables, sortie_tables) -> FlightTables:
         rows, cols = packing.grid_shape(lv)
         s = 2 ** (lv - 1)
         jj, ii = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-        xs.append(device_array(quad_order((2 * ii + 1) * s, L, lv, packing.roots).astype(np.int32)))
-        ys.append(device_array(quad_order((2 * jj + 1) * s, L, lv, packing.roots).astype(np.int32)))
-    return FlightTables(device_array(sortie_tables.table), device_array(sortie_tables.lookup),
-                        device_array(rates(sortie_tables.motion)), tuple(xs), tuple(ys))
+        for out, centre in ((xs, (2 * ii + 1) * s), (ys, (2 * jj + 1) * s)):
+            out.append(device_array(quad_order(centre, L, lv, packing.roots).astype(np.int32),
+                                    where))
+    return FlightTables(device_array(sortie_tables.table, where),
+                        device_array(sortie_tables.lookup, where),
+                        device_array(rates(sortie_tables.motion), where), tuple(xs), tuple(ys))
 
 
 def positions(ft: FlightTables, n: int, grids: list, leaf_pos: jax.Array):

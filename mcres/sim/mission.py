@@ -135,9 +135,10 @@ class MissionTotals:
             self.recovery_hist += np.bincount(bins, minlength=RECOVERY_BINS + 1)
 
 
-def _flights(model: Model, cache):
+def _flights(model: Model, cache, where=None):
     """The sortie's flight tables and level 1's phase (fixed: its grid index) when movers
-    fly; ``(None, 0)`` without transit times."""
+    fly; ``(None, 0)`` without transit times. ``where``: the sharding the tables go on
+    (None: the default device)."""
     if not model.timed:
         return None, 0
     from ..engine.flight import build_flight_tables
@@ -151,8 +152,13 @@ def _flights(model: Model, cache):
         tables = model.__dict__["_sortie_tables"] = SortieTables.build(motion, model.packing,
                                                                        cache)
     fixed = motion.failure_phase
-    return (build_flight_tables(model.packing, model.tables, tables),
-            0 if fixed is None else phase_index(motion, fixed))
+    # The devices' copies too: the class table is 128 MB for UH, and putting it on two
+    # devices took 0.2 s a run, a quarter of a bench pass of 2,048 sorties.
+    placed = model.__dict__.setdefault("_sortie_flights", {})
+    if where not in placed:
+        placed.clear()  # one placement kept: another would double the memory
+        placed[where] = build_flight_tables(model.packing, model.tables, tables, where)
+    return placed[where], 0 if fixed is None else phase_index(motion, fixed)
 
 
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
@@ -175,11 +181,6 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     # Over radio links (SPEC 9) the sorties' transits are instantaneous (not timed yet).
     radio = config.comms is not None
     totals = MissionTotals(mission.duration_s, n, tuple(at), timed=model.timed and not radio)
-    t_tables = time.perf_counter()
-    flights, phase = (None, 0) if radio else _flights(model, cache)
-    if flights is not None:
-        totals.timings["flight_tables"] = round(time.perf_counter() - t_tables, 3)
-    random_phase = flights is not None and model.motion.failure_phase is None
     top = tables.total_weight * 2 ** (tables.levels - 1)
     size = min(chunk_size, 1 << max(0, (trials - 1).bit_length()))
     # Each local device (one per core on CPU) runs its own slice of a chunk: one program
@@ -188,6 +189,11 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     devices = jax.local_devices()
     parts = math.gcd(size, len(devices))
     mesh = Mesh(np.asarray(devices[:parts]), ("trials",))
+    t_tables = time.perf_counter()
+    flights, phase = (None, 0) if radio else _flights(model, cache, NamedSharding(mesh, P()))
+    if flights is not None:
+        totals.timings["flight_tables"] = round(time.perf_counter() - t_tables, 3)
+    random_phase = flights is not None and model.motion.failure_phase is None
     first = (tables, ftables, params[0], jax.random.key(seed))
     rest = (jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
             jnp.asarray(totals.grid))

@@ -21,11 +21,11 @@ def pad_rows(x: np.ndarray, size: int) -> np.ndarray:
     return np.concatenate([x, np.repeat(x[-1:], size - len(x), axis=0)])
 
 
-def device_array(x):
+def device_array(x, where=None):
     """The host array ``x`` on JAX's default device, as ``jnp.asarray`` makes it (the same
     dtype, uncommitted) but without a program: in JAX 0.10 ``jnp.asarray`` of a NumPy array
     compiles a small one per shape and dtype, 28 of them (1 s of XLA) in a cold UH run's
-    set-up, on its main thread."""
+    set-up, on its main thread. ``where``: a device or sharding to put it on instead."""
     import jax  # not at import: the command line's start-up stays without JAX
 
-    return jax.device_put(np.asarray(x))
+    return jax.device_put(np.asarray(x), where)
