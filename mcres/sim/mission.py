@@ -23,6 +23,7 @@ from ..engine.comms_sorties import heard_sorties_on
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.mission import sorties_on
 from ..engine.tables import Tables
+from ..util.programs import SavedPrograms
 from .model import Model
 from .radio_mc import fold_sortie_radio, sortie_links, sortie_radio_summary
 from .stats import mean_bounds, quantile_bounds, wilson_interval
@@ -161,6 +162,14 @@ def _flights(model: Model, cache, where=None):
     return placed[where], 0 if fixed is None else phase_index(motion, fixed)
 
 
+def _sorties(tables, ftables, params, key, index, duration, mtbf, grid, flights, phase, *,
+             fail, mesh, random_phase):
+    """:func:`~mcres.engine.mission.sorties_on`'s rows as a dict: the form of a function
+    of its arrays that :class:`~mcres.util.programs.SavedPrograms` saves."""
+    return sorties_on(mesh, fail, random_phase)(tables, ftables, params, key, index, duration,
+                                                mtbf, grid, flights, phase)._asdict()
+
+
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
                 chunk_size: int = MISSION_CHUNK, progress=None, at: tuple = (),
                 cache=None, config=None) -> MissionTotals:
@@ -198,17 +207,23 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
     rest = (jnp.float32(mission.duration_s), jnp.float32(mission.mtbf_s),
             jnp.asarray(totals.grid))
     if radio:
-        program = heard_sorties_on(mesh, fail)
+        radio_program = heard_sorties_on(mesh, fail)
+        program = lambda *args: radio_program(*args)._asdict()  # noqa: E731
         first = (tables, *sortie_links(model, config.comms)) + first[1:]
     else:
-        program = sorties_on(mesh, fail, random_phase)
+        # With a cache folder the program is traced and lowered once per machine
+        # (mcres.util.programs): 2.2 and 1.0 s of a warm uh_sortie_flights run.
+        static = dict(fail=fail, mesh=mesh, random_phase=random_phase)
+        saved = SavedPrograms(cache) if cache is not None and jax.process_count() == 1 else None
+        program = ((lambda *args: _sorties(*args, **static)) if saved is None
+                   else (lambda *args: saved.call(_sorties, args, static)))
         rest += (flights, jnp.int32(phase))
     first, rest = jax.device_put((first, rest), NamedSharding(mesh, P()))
     split = NamedSharding(mesh, P("trials"))
     t0 = time.perf_counter()
     for start in range(0, trials, size):
         index = jax.device_put(np.arange(start, start + size, dtype=np.int32), split)
-        rows = jax.device_get(program(*first, index, *rest))._asdict()
+        rows = jax.device_get(program(*first, index, *rest))
         if "compile" not in totals.timings:
             totals.timings["compile"] = round(time.perf_counter() - t0, 3)
         valid = min(size, trials - start)
