@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import power_of_two
-from ..util.files import write_npz
+from ..util.files import write_npy
 from .classes import _arrival_code
 from .motion import Motion, arrivals
 
@@ -164,12 +164,14 @@ class SortieTables:
         if cache is not None:
             made_from = {"motion": dataclasses.asdict(motion), "classes": classes.tolist(),
                          "jax": jax.__version__, "code": _arrival_code(), "batch": ITEM_BATCH,
-                         "format": 1}
+                         "format": 2}
             key = hashlib.sha256(json.dumps(made_from, sort_keys=True).encode()).hexdigest()[:24]
-            path = Path(cache) / "sortie-arrivals" / f"{key}.npz"
+            # A plain .npy: NumPy reads it in one call, where it reads an archive's member in
+            # 256 KB pieces that each wait for the GIL, which the report's thread holds while
+            # the sorties set up (128 MB for UH: 1.3 s, against 0.1 s alone).
+            path = Path(cache) / "sortie-arrivals" / f"{key}.npy"
             try:
-                with np.load(path) as saved:
-                    table = saved["table"]
+                table = np.load(path)
                 if table.shape == (len(classes), N, N):
                     return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)
             except (OSError, ValueError, KeyError):
@@ -179,5 +181,5 @@ class SortieTables:
         table = T.reshape(len(classes), N, N)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            write_npz(path, {"table": table})
+            write_npy(path, table)
         return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)

@@ -38,6 +38,17 @@ def write_npz(path: str | Path, arrays: dict) -> Path:
     return atomic_write(path, write)
 
 
+def write_npy(path: str | Path, array) -> Path:
+    """``np.save`` of one array to ``path``, atomically (:func:`atomic_write`)."""
+    import numpy as np
+
+    def write(temporary: Path) -> None:
+        with open(temporary, "wb") as fh:  # a file object: np.save would add ".npy" to a name
+            np.save(fh, array)
+
+    return atomic_write(path, write)
+
+
 def write_text(path: str | Path, text: str) -> Path:
     """:func:`atomic_write` of a UTF-8 text."""
     return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
