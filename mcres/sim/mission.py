@@ -9,9 +9,11 @@ QoC, and loss times in one-second bins.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -170,6 +172,14 @@ def _sorties(tables, ftables, params, key, index, duration, mtbf, grid, flights,
                                                 mtbf, grid, flights, phase)._asdict()
 
 
+@functools.cache
+def _saved(folder: Path) -> SavedPrograms:
+    """One :class:`SavedPrograms` per cache folder and process: a program read once is called
+    again as it is (a sweep over ``mission.*`` runs the sorties at every point, and reading
+    and wrapping the saved program costs 0.65 s a call for uh_sortie_flights)."""
+    return SavedPrograms(folder)
+
+
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
                 chunk_size: int = MISSION_CHUNK, progress=None, at: tuple = (),
                 cache=None, config=None) -> MissionTotals:
@@ -214,7 +224,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
         # With a cache folder the program is traced and lowered once per machine
         # (mcres.util.programs): 2.2 and 1.0 s of a warm uh_sortie_flights run.
         static = dict(fail=fail, mesh=mesh, random_phase=random_phase)
-        saved = SavedPrograms(cache) if cache is not None and jax.process_count() == 1 else None
+        saved = _saved(Path(cache)) if cache is not None and jax.process_count() == 1 else None
         program = ((lambda *args: _sorties(*args, **static)) if saved is None
                    else (lambda *args: saved.call(_sorties, args, static)))
         rest += (flights, jnp.int32(phase))
