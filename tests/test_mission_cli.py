@@ -55,7 +55,8 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     assert summary["provenance"]["timings_s"]["sorties"] > 0
     model = Model(parse_config(SMALL))
     here = mission_summary(model.config, run_mission(model), *weights(model))
-    # ... and the same sorties in this process, on one device, give the same block.
+    # ... and the same sorties in this process, on one device, give the same block: the
+    # command line ran the program it saved in the cache folder, this is the traced function.
     assert {k: v for k, v in m.items() if k != "trials_per_s"} == json.loads(json.dumps(
         {k: v for k, v in here.items() if k != "trials_per_s"}))
     assert m["trials"] == 64 and m["duration_s"] == 3600 and m["mtbf_s"] == 1200

@@ -185,13 +185,13 @@ def test_flights_delay_coverage_but_not_the_plan(tmp_path):
         totals = run_mission(model, cache=tmp_path)
         blocks[timed] = mission_summary(model.config, totals, total,
                                         total * 2 ** (model.tables.levels - 1))
-    # The runs above called the sorties' program saved in the cache folder; one without a
-    # folder traces the function itself, and gives the same sorties. It reuses the flight
-    # tables already on the model's devices.
+    # A second run on the same model calls the sorties' program saved in the cache folder
+    # (test_mission_cli holds a saved program to the traced one), with the flight tables
+    # already on the model's devices.
     model = models["true"]
     placed = next(iter(model.__dict__["_sortie_flights"].values()))
     assert list((tmp_path / "programs").glob("*.jaxexport"))
-    again = mission_summary(model.config, run_mission(model), total,
+    again = mission_summary(model.config, run_mission(model, cache=tmp_path), total,
                             total * 2 ** (model.tables.levels - 1))
     untimed = lambda block: {k: v for k, v in block.items() if k != "trials_per_s"}  # noqa: E731
     assert untimed(again) == untimed(blocks["true"])
