@@ -69,3 +69,20 @@ def test_check_without_the_cache_builds_every_time_and_writes_nothing(tmp_path, 
     capsys.readouterr()
     assert len(builds) == 2
     assert not cache.exists()
+
+
+def test_an_unreadable_cached_table_is_built_again(tmp_path, builds):
+    from mcres.config import parse_config
+    from mcres.sim.model import Model
+    from mcres.transits.sortie_tables import SortieTables
+
+    model = Model(parse_config(TIMED))
+    first = SortieTables.build(model.motion, model.packing, tmp_path)
+    (path,) = (tmp_path / "sortie-arrivals").glob("*.npy")
+    for broken in (b"", path.read_bytes()[:200]):  # empty, and cut short
+        path.write_bytes(broken)
+        again = SortieTables.build(model.motion, model.packing, tmp_path)
+        assert (again.table == first.table).all()
+    assert len(builds) == 3
+    SortieTables.build(model.motion, model.packing, tmp_path)
+    assert len(builds) == 3  # the last build's file is read back

@@ -174,8 +174,8 @@ class SortieTables:
                 table = np.load(path)
                 if table.shape == (len(classes), N, N):
                     return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)
-            except (OSError, ValueError, KeyError):
-                pass  # none yet, or unreadable: built again
+            except (OSError, ValueError, EOFError):
+                pass  # none yet, or unreadable (truncated: EOFError): built again
         rows = np.tile(np.arange(N), len(classes))
         T, _, _ = class_arrivals(motion, np.repeat(classes, N, axis=0), rows)
         table = T.reshape(len(classes), N, N)
