@@ -107,7 +107,10 @@ def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
     remove = jax.vmap(functools.partial(remove_failed, tables))
     leaf_levels = jax.vmap(functools.partial(_leaf_levels, tables))
     def uncovered(deepest):  # per trial: a deployed leaf with no level over it
-        return (tables.exists[0] & (deepest == 0)).any(axis=tuple(range(1, deepest.ndim)))
+        # A maximum of int8 over the flat leaves: XLA:CPU's `any` over booleans took 3.5
+        # times as long per leaf (a batch of 256 UH grids: 23 against 6.6 us).
+        hole = (tables.exists[0] & (deepest == 0)).astype(jnp.int8)
+        return hole.reshape(hole.shape[0], -1).max(axis=1) > 0
 
     open_leaf = lambda grids: uncovered(leaf_levels(grids))  # noqa: E731
 
