@@ -189,13 +189,13 @@ def test_flights_delay_coverage_but_not_the_plan(tmp_path):
     # (test_mission_cli holds a saved program to the traced one), with the flight tables
     # already on the model's devices.
     model = models["true"]
-    placed = next(iter(model.__dict__["_sortie_flights"].values()))
+    placed = model.__dict__["_sortie_flights"][1]
     assert list((tmp_path / "programs").glob("*.jaxexport"))
     again = mission_summary(model.config, run_mission(model, cache=tmp_path), total,
                             total * 2 ** (model.tables.levels - 1))
     untimed = lambda block: {k: v for k, v in block.items() if k != "trials_per_s"}  # noqa: E731
     assert untimed(again) == untimed(blocks["true"])
-    assert next(iter(model.__dict__["_sortie_flights"].values())) is placed
+    assert model.__dict__["_sortie_flights"][1] is placed
     timed, plain = blocks["true"], blocks["false"]
     assert (timed["transits"], plain["transits"]) == ("timed", "instantaneous")
     assert plain["recovery_time"] is None

@@ -9,11 +9,9 @@ QoC, and loss times in one-second bins.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +23,7 @@ from ..engine.comms_sorties import heard_sorties_on
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.mission import sorties_on
 from ..engine.tables import Tables
-from ..util.programs import SavedPrograms
+from ..util.programs import saved_programs
 from .model import Model
 from .radio_mc import fold_sortie_radio, sortie_links, sortie_radio_summary
 from .stats import mean_bounds, quantile_bounds, wilson_interval
@@ -156,12 +154,13 @@ def _flights(model: Model, cache, where=None):
                                                                        cache)
     fixed = motion.failure_phase
     # The devices' copies too: the class table is 128 MB for UH, and putting it on two
-    # devices took 0.2 s a run, a quarter of a bench pass of 2,048 sorties.
-    placed = model.__dict__.setdefault("_sortie_flights", {})
-    if where not in placed:
-        placed.clear()  # one placement kept: another would double the memory
-        placed[where] = build_flight_tables(model.packing, model.tables, tables, where)
-    return placed[where], 0 if fixed is None else phase_index(motion, fixed)
+    # devices took 0.2 s a run, a quarter of a bench pass of 2,048 sorties. One placement
+    # is kept, as (where, tables): a second would double the memory.
+    placed = model.__dict__.get("_sortie_flights")
+    if placed is None or placed[0] != where:
+        placed = model.__dict__["_sortie_flights"] = (
+            where, build_flight_tables(model.packing, model.tables, tables, where))
+    return placed[1], 0 if fixed is None else phase_index(motion, fixed)
 
 
 def _sorties(tables, ftables, params, key, index, duration, mtbf, grid, flights, phase, *,
@@ -170,14 +169,6 @@ def _sorties(tables, ftables, params, key, index, duration, mtbf, grid, flights,
     of its arrays that :class:`~mcres.util.programs.SavedPrograms` saves."""
     return sorties_on(mesh, fail, random_phase)(tables, ftables, params, key, index, duration,
                                                 mtbf, grid, flights, phase)._asdict()
-
-
-@functools.cache
-def _saved(folder: Path) -> SavedPrograms:
-    """One :class:`SavedPrograms` per cache folder and process: a program read once is called
-    again as it is (a sweep over ``mission.*`` runs the sorties at every point, and reading
-    and wrapping the saved program costs 0.65 s a call for uh_sortie_flights)."""
-    return SavedPrograms(folder)
 
 
 def run_mission(model: Model, trials: int | None = None, seed: int | None = None,
@@ -224,7 +215,7 @@ def run_mission(model: Model, trials: int | None = None, seed: int | None = None
         # With a cache folder the program is traced and lowered once per machine
         # (mcres.util.programs): 2.2 and 1.0 s of a warm uh_sortie_flights run.
         static = dict(fail=fail, mesh=mesh, random_phase=random_phase)
-        saved = _saved(Path(cache)) if cache is not None and jax.process_count() == 1 else None
+        saved = saved_programs(cache)
         program = ((lambda *args: _sorties(*args, **static)) if saved is None
                    else (lambda *args: saved.call(_sorties, args, static)))
         rest += (flights, jnp.int32(phase))

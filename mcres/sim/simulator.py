@@ -24,7 +24,7 @@ from ..engine.strategy import Strategy
 from ..transits.classes import ClassTables, build_mover_tables
 from ..transits.times import codes_times
 from ..util.memory import release_free_memory
-from ..util.programs import SavedPrograms
+from ..util.programs import saved_programs
 from .accumulator import Accumulator
 from .model import Model
 
@@ -96,10 +96,8 @@ class Simulator:
                                random_phase=motion.failure_phase is None, speed=motion.speed)
         self.tables = model.tables
         # With a cache folder, the chunk program is traced once per machine (see
-        # mcres.util.programs); without one, or across processes (jax.distributed, whose
-        # shardings span machines), traced in every process as before.
-        self.programs = (SavedPrograms(cache) if cache is not None and jax.process_count() == 1
-                         else None)
+        # mcres.util.programs); without one, or across processes, in every process.
+        self.programs = saved_programs(cache)
         self.selection = model.arrival_ranks(cache)  # SPEC 10's arrival; None: nearest
         if self.mesh is not None:
             # Every device holds its own copy of the tables, made once: arrays on one device
