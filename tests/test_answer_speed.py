@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mcres import __version__
-from mcres.util.programs import SavedPrograms
+from mcres.util.programs import SavedPrograms, saved_programs
 
 CALLS = []
 
@@ -64,6 +64,20 @@ def test_an_unreadable_program_is_exported_again_and_a_lambda_is_never_saved(tmp
     out = SavedPrograms(tmp_path).call(apply, (jnp.ones(3),), {"f": lambda x: x + 1})
     np.testing.assert_array_equal(out, np.full(3, 2.0))
     assert len(list((tmp_path / "programs").glob("*.jaxexport"))) == 1
+
+
+def test_every_caller_of_one_cache_folder_shares_its_programs(tmp_path):
+    assert saved_programs(None) is None  # no folder: callers trace as before
+    shared = saved_programs(tmp_path)
+    assert saved_programs(str(tmp_path)) is shared
+    assert saved_programs(tmp_path / "other") is not shared
+    CALLS.clear()
+    shared.call(_program, _args(), {"scale": 7.0})
+    (path,) = (tmp_path / "programs").glob("*.jaxexport")
+    path.unlink()  # a later caller neither reads the file nor traces again
+    out = saved_programs(tmp_path).call(_program, _args(), {"scale": 7.0})
+    assert CALLS == [7.0] and not path.exists()
+    np.testing.assert_array_equal(out["y"], _traced(*_args(), scale=7.0)["y"])
 
 
 def test_version_answers_without_jax():
