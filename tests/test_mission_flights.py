@@ -362,3 +362,29 @@ def test_the_movers_are_the_new_occupants_above_level_1(timed_uh):
         grids = after
     assert seen > 500
 
+
+
+@pytest.mark.parametrize("name", ["uh.yaml", "campus.yaml"])
+def test_the_sortie_classes_are_every_pair_of_cells_a_move_can_join(name):
+    """The classes against their definition, pair of cells by pair of cells: from every
+    cell X to every cell S of a level >= 2 within one cell of X's ancestor there, X not S."""
+    from mcres.config import load_config
+    from mcres.sim.model import Model
+    from mcres.transits.sortie_tables import canon, centre_lattice, sortie_classes
+
+    packing = Model(load_config(CONFIGS / name)).packing
+    cells = {lv: [tuple(int(v) for v in c) for c in packing.cells[lv - 1]]
+             for lv in range(1, packing.levels + 1)}
+    found = set()
+    for to in range(2, packing.levels + 1):
+        for S in cells[to]:
+            for lv in range(1, to + 1):
+                for X in cells[lv]:
+                    A = (X[0] >> (to - lv), X[1] >> (to - lv))
+                    if max(abs(A[0] - S[0]), abs(A[1] - S[1])) <= 1 and (lv, X) != (to, S):
+                        (sx, sy), (x, y) = centre_lattice(to, S), centre_lattice(lv, X)
+                        _, a, b = canon(sx - x, sy - y)
+                        found.add((lv, to, int(a), int(b)))
+    classes = sortie_classes(packing)
+    assert classes.dtype == np.int64 and len(classes) > 200
+    assert [tuple(c) for c in classes.tolist()] == sorted(found)

@@ -81,23 +81,39 @@ def centre_lattice(level: int, cell) -> tuple[int, int]:
     return (2 * int(cell[0]) + 1) * s, (2 * int(cell[1]) + 1) * s
 
 
+#: The 3 x 3 block of cells around a cell, as offsets.
+_NEAR = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], np.int64)
+
+
 def sortie_classes(packing) -> np.ndarray:
-    """Every class ``(from, to, cx, cy)`` a move of a sortie can need, sorted (C, 4)."""
-    L = packing.levels
-    cells = {lv: [tuple(int(v) for v in c) for c in packing.cells[lv - 1]]
-             for lv in range(1, L + 1)}
-    found = set()
+    """Every class ``(from, to, cx, cy)`` a move of a sortie can need, sorted (C, 4): from
+    every cell ``X`` to every cell ``S`` of a level ``to >= 2`` that is ``X``'s level-``to``
+    ancestor or one of the eight around it (lenders are neighbours), ``X`` not ``S``.
+
+    Arrays over each level's cells and the nine offsets, not a loop over pairs of cells:
+    every sortie run with transit times works the classes out for the class table's cache
+    key, and pairs of cells grow as the square of the fleet (UH 0.06 s as such a loop, 50,472
+    leaves over a minute; as arrays 2 ms and 0.25 s)."""
+    L, W = packing.levels, width(packing.levels)
+    found = []
     for to in range(2, L + 1):
-        for S in cells[to]:
-            near = {(S[0] + a, S[1] + b) for a in (-1, 0, 1) for b in (-1, 0, 1)}
-            cs = centre_lattice(to, S)
-            for lv in range(1, to + 1):
-                for X in cells[lv]:
-                    if (X[0] >> (to - lv), X[1] >> (to - lv)) in near and (lv, X) != (to, S):
-                        cx_ = centre_lattice(lv, X)
-                        _, a, b = canon(cs[0] - cx_[0], cs[1] - cx_[1])
-                        found.add((lv, to, int(a), int(b)))
-    return np.asarray(sorted(found), np.int64).reshape(-1, 4)
+        here = np.asarray(packing.cells[to - 1], np.int64).reshape(-1, 2)
+        # Which level-`to` cells exist, on a grid shifted by one so that the cells around
+        # the border's are inside it.
+        deployed = np.zeros(tuple(here.max(axis=0, initial=0) + 3), bool)
+        deployed[here[:, 0] + 1, here[:, 1] + 1] = True
+        for lv in range(1, to + 1):
+            X = np.repeat(np.asarray(packing.cells[lv - 1], np.int64).reshape(-1, 2), 9, axis=0)
+            S = (X >> (to - lv)) + np.tile(_NEAR, (len(X) // 9, 1))
+            at = np.minimum(S + 1, np.asarray(deployed.shape) - 1)  # past the grid: not a cell
+            keep = (deployed[at[:, 0], at[:, 1]] & (S + 1 == at).all(axis=1)
+                    & ~((lv == to) & (S == X).all(axis=1)))
+            d = (2 * S[keep] + 1) * 2 ** (to - 1) - (2 * X[keep] + 1) * 2 ** (lv - 1)
+            _, a, b = canon(d[:, 0], d[:, 1])
+            found.append(((lv * (L + 1) + to) * W + a) * W + b)  # one number per class
+    code = np.unique(np.concatenate(found or [np.zeros(0, np.int64)]).astype(np.int64))
+    return np.stack([code // W // W // (L + 1), code // W // W % (L + 1), code // W % W,
+                     code % W], axis=1)
 
 
 def turns(motion: Motion, start: int, to: int) -> int:
