@@ -99,9 +99,9 @@ class SavedPrograms:
 def saved_programs(cache: Path | None) -> SavedPrograms | None:
     """This process's :class:`SavedPrograms` of the cache folder ``cache``: one per folder,
     so that a program read once is called again as it is (reading and wrapping a saved
-    sortie program costs 0.65 s, which every point of a sweep paid). None without a folder,
-    or across processes (``jax.distributed``, whose shardings span machines): the caller
-    traces its function in every process."""
+    sortie program costs 0.65 s, which every point of a sweep would pay). None without a
+    folder, or across processes (``jax.distributed``, whose shardings span machines): the
+    caller traces its function in every process."""
     if cache is None or jax.process_count() != 1:
         return None
     return _in_folder(Path(cache))
