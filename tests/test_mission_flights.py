@@ -363,7 +363,6 @@ def test_the_movers_are_the_new_occupants_above_level_1(timed_uh):
     assert seen > 500
 
 
-
 @pytest.mark.parametrize("name", ["uh.yaml", "campus.yaml"])
 def test_the_sortie_classes_are_every_pair_of_cells_a_move_can_join(name):
     """The classes against their definition, pair of cells by pair of cells: from every

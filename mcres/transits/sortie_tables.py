@@ -75,10 +75,12 @@ def grid_step(motion: Motion, level, t) -> np.ndarray:
     return np.rint(np.asarray(t, np.float32) * rate).astype(np.int64)
 
 
-def centre_lattice(level: int, cell) -> tuple[int, int]:
-    """A level-``level`` cell's centre in half leaf sides from the grid origin."""
+def centre_lattice(level: int, cell) -> tuple:
+    """A level-``level`` cell's centre ``(x, y)`` in half leaf sides from the grid origin;
+    ``cell`` one ``(i, j)`` or an array of them ``(..., 2)``."""
     s = 2 ** (level - 1)
-    return (2 * int(cell[0]) + 1) * s, (2 * int(cell[1]) + 1) * s
+    c = np.asarray(cell, np.int64)
+    return (2 * c[..., 0] + 1) * s, (2 * c[..., 1] + 1) * s
 
 
 #: The 3 x 3 block of cells around a cell, as offsets.
@@ -108,8 +110,8 @@ def sortie_classes(packing) -> np.ndarray:
             at = np.minimum(S + 1, np.asarray(deployed.shape) - 1)  # past the grid: not a cell
             keep = (deployed[at[:, 0], at[:, 1]] & (S + 1 == at).all(axis=1)
                     & ~((lv == to) & (S == X).all(axis=1)))
-            d = (2 * S[keep] + 1) * 2 ** (to - 1) - (2 * X[keep] + 1) * 2 ** (lv - 1)
-            _, a, b = canon(d[:, 0], d[:, 1])
+            (sx, sy), (x, y) = centre_lattice(to, S[keep]), centre_lattice(lv, X[keep])
+            _, a, b = canon(sx - x, sy - y)
             found.append(((lv * (L + 1) + to) * W + a) * W + b)  # one number per class
     code = np.unique(np.concatenate(found or [np.zeros(0, np.int64)]).astype(np.int64))
     return np.stack([code // W // W // (L + 1), code // W // W % (L + 1), code // W % W,
