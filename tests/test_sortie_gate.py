@@ -71,7 +71,7 @@ def test_check_without_the_cache_builds_every_time_and_writes_nothing(tmp_path, 
     assert not cache.exists()
 
 
-def test_an_unreadable_cached_table_is_built_again(tmp_path, builds):
+def test_an_unreadable_cached_table_is_built_again_and_old_formats_go(tmp_path, builds):
     from mcres.config import parse_config
     from mcres.sim.model import Model
     from mcres.transits.sortie_tables import SortieTables
@@ -84,5 +84,8 @@ def test_an_unreadable_cached_table_is_built_again(tmp_path, builds):
         again = SortieTables.build(model.motion, model.packing, tmp_path)
         assert (again.table == first.table).all()
     assert len(builds) == 3
+    stale = tmp_path / "sortie-arrivals" / "0123abcd.npz"  # a table of format 1
+    stale.write_bytes(b"PK")
     SortieTables.build(model.motion, model.packing, tmp_path)
     assert len(builds) == 3  # the last build's file is read back
+    assert not stale.exists() and path.is_file()  # the old format is gone, today's kept

@@ -188,6 +188,7 @@ class SortieTables:
             # 256 KB pieces that each wait for the GIL, which the report's thread holds while
             # the sorties set up (128 MB for UH: 1.3 s, against 0.1 s alone).
             path = Path(cache) / "sortie-arrivals" / f"{key}.npy"
+            _drop_archives(path.parent)
             try:
                 table = np.load(path)
                 if table.shape == (len(classes), N, N):
@@ -201,3 +202,10 @@ class SortieTables:
             path.parent.mkdir(parents=True, exist_ok=True)
             write_npy(path, table)
         return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)
+
+
+def _drop_archives(folder: Path) -> None:
+    """Delete the tables of format 1 (``.npz`` archives) in ``folder``: no version of this
+    code reads them, and each one weighs as much as a table of today (128 MB for UH)."""
+    for old in folder.glob("*.npz"):
+        old.unlink(missing_ok=True)
