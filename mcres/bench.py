@@ -30,7 +30,9 @@ def print_result(result: dict, paths: list) -> None:
     if "mission_trials_per_s" in line:
         print(f"sorties: {line['mission_trials_per_s']:,.0f} trials/s (median of "
               f"{line['repeats']} x {line['mission_trials']:,} sorties, "
-              f"{line['mission_events_mean']:.1f} events each, transits {line['mission_transits']})")
+              f"{line['mission_events_mean']:.1f} events each, transits {line['mission_transits']}; "
+              f"{line['mission_event_us']:.2f} us an event on each of {line['mission_devices']} "
+              f"device{'s' if line['mission_devices'] > 1 else ''})")
     if "dubins_s" in line:
         print(f"dubins: {line['dubins_pairs']:,} pose pairs in {line['dubins_s']:.3f} s")
     for run in ("cold", "warm"):

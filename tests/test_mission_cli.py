@@ -81,6 +81,27 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     assert html.index("sorties of 1 h") < html.index("The failures at t = 0 alone")
 
 
+def test_bench_times_the_sorties_it_says_it_ran(capsys):
+    import jax
+
+    from mcres.bench import print_result
+    from mcres.sim.benchmark import bench
+
+    config = parse_config(SMALL)
+    line = bench(config, 64, repeats=1, reference_sample=0)["line"]
+    events = run_mission(Model(config)).events / 64  # the same 64 sorties (seed, trials)
+    assert line["mission_trials"] == 64 and line["mission_transits"] == "instantaneous"
+    assert line["mission_events_mean"] == round(events, 2) and events > 1
+    assert line["mission_devices"] == len(jax.local_devices())
+    # the time of one event on one device: the devices' seconds over every event timed
+    per_event = 1e6 * line["mission_devices"] / (line["mission_trials_per_s"] * events)
+    assert line["mission_event_us"] == pytest.approx(per_event, rel=1e-3, abs=0.006)  # rounded
+    print_result({"line": line, "scaling": []}, [])
+    said = capsys.readouterr().out
+    assert f"{events:.1f} events each, transits instantaneous; " in said
+    assert f"{line['mission_event_us']:.2f} us an event on each of " in said
+
+
 def test_check_judges_sortie_metrics(tmp_path, capsys):
     config = tmp_path / "gate.yaml"
     # At MTBF 1200 s over an hour 95 % of the fleet fails: coverage is lost in some

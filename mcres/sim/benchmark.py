@@ -184,8 +184,14 @@ def mission_bench(model: Model, trials: int, repeats: int) -> dict:
     first = run_mission(model, trials, seed)
     compile_s = time.perf_counter() - t0
     seconds = _median_seconds(lambda: run_mission(model, trials, seed), repeats)
+    events = first.events / first.trials
+    # run_mission splits every chunk over all local devices: the time an event costs one
+    # of them is what a faster event program has to cut (issue 16 aims at 0.67 us on CPU).
+    devices = len(jax.local_devices())
     return {"mission_trials_per_s": round(trials / seconds, 1), "mission_trials": trials,
-            "mission_events_mean": round(first.events / first.trials, 2),
+            "mission_events_mean": round(events, 2),
+            "mission_event_us": round(1e6 * seconds * devices / (trials * events), 2),
+            "mission_devices": devices,
             "mission_first_pass_s": round(compile_s, 3),
             "mission_transits": "timed" if first.timed else "instantaneous"}
 
