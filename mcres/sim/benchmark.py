@@ -185,8 +185,8 @@ def mission_bench(model: Model, trials: int, repeats: int) -> dict:
     compile_s = time.perf_counter() - t0
     seconds = _median_seconds(lambda: run_mission(model, trials, seed), repeats)
     events = first.events / first.trials
-    # run_mission splits every chunk over all local devices: the time an event costs one
-    # of them is what a faster event program has to cut (issue 16 aims at 0.67 us on CPU).
+    # run_mission splits every chunk over all local devices, so what one event costs one of
+    # them compares across machines and device counts, where sorties per second do not.
     devices = len(jax.local_devices())
     return {"mission_trials_per_s": round(trials / seconds, 1), "mission_trials": trials,
             "mission_events_mean": round(events, 2),
