@@ -112,7 +112,9 @@ def sortie_classes(packing) -> np.ndarray:
                     & ~((lv == to) & (S == X).all(axis=1)))
             (sx, sy), (x, y) = centre_lattice(to, S[keep]), centre_lattice(lv, X[keep])
             _, a, b = canon(sx - x, sy - y)
-            found.append(((lv * (L + 1) + to) * W + a) * W + b)  # one number per class
+            # One number per class: np.unique over (from, to, cx, cy) rows took 4.3 s for
+            # large.yaml, against 0.36 s over these codes.
+            found.append(((lv * (L + 1) + to) * W + a) * W + b)
     code = np.unique(np.concatenate(found or [np.zeros(0, np.int64)]).astype(np.int64))
     return np.stack([code // W // W // (L + 1), code // W // W % (L + 1), code // W % W,
                      code % W], axis=1)
