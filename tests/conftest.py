@@ -40,8 +40,12 @@ def _cache_folder(tmp_path_factory):
         folder.mkdir(exist_ok=True)
     else:
         folder = tmp_path_factory.mktemp("mcres-cache")
-    saved = {k: os.environ.get(k) for k in ("MCRES_CACHE_DIR", "JAX_COMPILATION_CACHE_MAX_SIZE")}
+    saved = {k: os.environ.get(k) for k in ("MCRES_CACHE_DIR", "JAX_COMPILATION_CACHE_MAX_SIZE",
+                                            "MCRES_CACHE_MAX_SIZE")}
     os.environ["MCRES_CACHE_DIR"] = str(folder)
+    # No trimming of the shared folder: a command ending in one worker would delete what the
+    # other is using (the trim itself is tested on folders of its own).
+    os.environ["MCRES_CACHE_MAX_SIZE"] = "0"
     os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(CACHE_LIMIT)
     jax.config.update("jax_compilation_cache_max_size", CACHE_LIMIT)
     enable_compilation_cache(folder)

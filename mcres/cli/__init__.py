@@ -12,7 +12,7 @@ import sys
 
 from .. import __version__
 from ..config import ConfigError
-from . import design, places, runs
+from . import cache, design, places, runs
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,13 +22,20 @@ def build_parser() -> argparse.ArgumentParser:
     runs.add_parsers(sub)
     places.add_parsers(sub)
     design.add_parsers(sub)
+    cache.add_parsers(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        code = args.func(args)
+        # Once everything is written: the entries nobody used for longest go while the
+        # folder is over its size (a no-op for a command that kept no cache).
+        from ..util.cache import trim_after_command
+
+        trim_after_command()
+        return code
     except ConfigError as err:
         print(f"mcres: error: {err}", file=sys.stderr)
         return 2

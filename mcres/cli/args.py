@@ -110,8 +110,9 @@ def _prepare_jax(args, every_core: bool = False) -> Path | None:
         _use_every_core()
     if args.no_cache:
         return None
-    from ..util.cache import cache_dir, enable_compilation_cache
+    from ..util.cache import cache_dir, enable_compilation_cache, max_size
 
+    max_size()  # a bad MCRES_CACHE_MAX_SIZE exits 2 before the command does anything
     folder = cache_dir()
     enable_compilation_cache(folder)
     return folder

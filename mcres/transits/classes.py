@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import device_array
+from ..util.cache import used
 from ..util.files import write_npz
 from ..util.memory import release_free_memory
 from .motion import BATCH, Motion, arrivals, break_off
@@ -382,6 +383,7 @@ class ClassTables:
         self.pool[self.rows_built:] = 0.0
         self.saved_rows = self.rows_built
         self._device = {}
+        used(path)
         return True
 
     def save(self, folder: Path) -> None:

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import pad_rows
+from ..util.cache import used
 from ..util.files import write_npz
 from .motion import OVERSAMPLE, Motion, _lengths, break_off
 
@@ -124,7 +125,9 @@ def cached_selection_keys(motion: Motion, levels: int, grid: tuple[int, int],
     names = [f"level{level}" for level in range(2, levels + 1)]
     try:
         with np.load(path) as saved:
-            return [saved[name] for name in names]
+            keys = [saved[name] for name in names]
+        used(path)
+        return keys
     except (OSError, ValueError, KeyError):
         pass  # none yet, or unreadable: built again
     keys = selection_keys(motion, levels, grid)

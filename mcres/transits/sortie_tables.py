@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..util.arrays import power_of_two
+from ..util.cache import used
 from ..util.files import write_npy
 from .classes import _arrival_code
 from .motion import Motion, arrivals
@@ -194,6 +195,7 @@ class SortieTables:
             try:
                 table = np.load(path)
                 if table.shape == (len(classes), N, N):
+                    used(path)
                     return cls(motion, L, classes, lookup, table, time.perf_counter() - t0)
             except (OSError, ValueError, EOFError):
                 pass  # none yet, or unreadable (truncated: EOFError): built again

@@ -3,12 +3,30 @@
 The folder is ``$MCRES_CACHE_DIR``, else ``$XDG_CACHE_HOME/mcres``, else ``~/.cache/mcres``.
 Everything in it is derived (a rerun rebuilds what is missing), so it may be deleted at any
 time; entries are keyed by what they were made from, so a stale one is never read.
+
+Keys change with the code and the config, so entries nothing will read again pile up (a
+sortie class table of UH weighs 128 MB, and every vehicle of a sweep has its own). A command
+that used the folder therefore trims it when it ends (:func:`trim`), as ccache does: the
+entries used least recently go first, until the folder's parts weigh at most
+``$MCRES_CACHE_MAX_SIZE`` (:func:`max_size`). What the command itself used stays.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import time
+from dataclasses import dataclass
 from pathlib import Path
+
+#: The folders mcres (and JAX, ``xla/``) writes in the cache folder: the only ones it lists,
+#: trims or clears, so a cache folder pointed at a shared place loses nothing else.
+PARTS = ("xla", "programs", "arrays", "arrivals", "selection", "sortie-arrivals")
+
+DEFAULT_MAX_SIZE = 2 << 30  # about fifteen sortie class tables of UH
+_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+
+_enabled: dict[str, float] = {}  # the folder this process compiles into -> since when
 
 
 def cache_dir() -> Path:
@@ -29,3 +47,114 @@ def enable_compilation_cache(folder: Path) -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
+    # A second behind the clock: a file's times can round down to the second.
+    _enabled.setdefault(str(folder), time.time() - 1.0)
+
+
+def max_size() -> int:
+    """``$MCRES_CACHE_MAX_SIZE`` in bytes: a whole number, optionally with K, M, G or T
+    (powers of 1024, an optional ``iB`` or ``B`` after them); 0 means no limit. Unset:
+    :data:`DEFAULT_MAX_SIZE`. Anything else is a ConfigError naming the variable."""
+    text = os.environ.get("MCRES_CACHE_MAX_SIZE", "").strip()
+    if not text:
+        return DEFAULT_MAX_SIZE
+    match = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([KMGT]?)(?:i?B)?", text, re.IGNORECASE)
+    if match is None:
+        from ..config import ConfigError
+
+        raise ConfigError("MCRES_CACHE_MAX_SIZE", f"expected a size such as 2G, 500M or 0 "
+                                                  f"(no limit), got {text!r}")
+    return int(float(match.group(1)) * _UNITS[match.group(2).upper()])
+
+
+def used(path: Path) -> None:
+    """Mark the cache entry ``path`` as just used (its modification time), so that
+    :func:`trim` keeps it over entries nobody reads. mcres's readers call this on a hit;
+    JAX's ``xla/`` entries are judged by their access times instead."""
+    try:
+        os.utime(path)
+    except OSError:  # gone meanwhile (another process trimmed it) or read-only: no matter
+        pass
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One cache entry: its files (an ``xla/`` entry keeps its access stamp beside it),
+    their bytes and the last time it was used (seconds since the epoch)."""
+
+    part: str
+    files: tuple[Path, ...]
+    size: int
+    last_used: float
+
+
+def entries(folder: Path) -> list[Entry]:
+    """Every entry in the parts of the cache ``folder`` (:data:`PARTS`), least recently used
+    first. Hidden files (locks, files being written) are not entries."""
+    found = []
+    for part in PARTS:
+        try:
+            names = sorted(p for p in (Path(folder) / part).iterdir()
+                           if p.is_file() and not p.name.startswith("."))
+        except OSError:
+            continue
+        groups: dict[str, list[Path]] = {}
+        for path in names:
+            # JAX's eviction keeps "<key>-atime" beside "<key>-cache" and reads it for every
+            # entry: the two go together, or its next eviction fails on the orphan.
+            key = re.sub(r"-(cache|atime)$", "", path.name) if part == "xla" else path.name
+            groups.setdefault(key, []).append(path)
+        for files in groups.values():
+            try:
+                stats = [p.stat() for p in files]
+            except OSError:
+                continue
+            found.append(Entry(part, tuple(files), sum(s.st_size for s in stats),
+                               max(max(s.st_mtime, s.st_atime) for s in stats)))
+    return sorted(found, key=lambda e: e.last_used)
+
+
+def trim(folder: Path, limit: int, keep_since: float = float("inf")) -> tuple[int, int]:
+    """Delete the entries of ``folder`` used least recently until its parts weigh at most
+    ``limit`` bytes (0: no limit), sparing every entry used at or after ``keep_since``.
+    Returns the entries and bytes deleted."""
+    if not limit:
+        return 0, 0
+    found = entries(folder)
+    total = sum(e.size for e in found)
+    removed = freed = 0
+    for entry in found:
+        if total <= limit or entry.last_used >= keep_since:
+            break  # sorted by last use: every later entry is newer still
+        for path in sorted(entry.files, key=lambda p: not p.name.endswith("-cache")):
+            path.unlink(missing_ok=True)
+        total -= entry.size
+        removed, freed = removed + 1, freed + entry.size
+    return removed, freed
+
+
+def trim_after_command() -> None:
+    """:func:`trim` each folder this process compiled into, sparing what it used: called
+    once a command has written everything. A folder that cannot be trimmed (read-only,
+    another process deleting the same entries) is left as it is."""
+    limit = max_size()
+    for folder, since in _enabled.items():
+        try:
+            trim(Path(folder), limit, keep_since=since)
+        except OSError:
+            pass
+
+
+def clear(folder: Path) -> tuple[int, int]:
+    """Delete every entry of the cache ``folder``'s parts (and the parts' folders, once
+    empty); anything else in ``folder`` stays. Returns the entries and bytes deleted."""
+    found = entries(folder)
+    for entry in found:
+        for path in entry.files:
+            path.unlink(missing_ok=True)
+    for part in PARTS:
+        try:
+            (Path(folder) / part).rmdir()
+        except OSError:  # absent, or something not an entry is left in it
+            pass
+    return len(found), sum(e.size for e in found)

@@ -25,6 +25,7 @@ from typing import Callable
 
 import jax
 
+from .cache import used
 from .files import atomic_write
 from .memory import release_free_memory
 
@@ -76,6 +77,7 @@ class SavedPrograms:
         except Exception:  # noqa: BLE001 -- unreadable (the flatbuffer parser raises many
             exported = None  # kinds): exported again, never trusted
         if exported is not None:
+            used(path)
             return jax.jit(exported.call)
 
         def flat_fn(*leaves):

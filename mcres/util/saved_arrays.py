@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from .cache import cache_dir
+from .cache import cache_dir, used
 from .files import write_npz
 from .programs import _source_digest
 
@@ -69,7 +69,9 @@ def saved_arrays(name: str, fn: Callable[..., dict], *args) -> dict:
     path = folder / f"{name}-{_digest(name, args)}.npz"
     try:
         with np.load(path, allow_pickle=False) as saved:
-            return {key: saved[key] for key in saved.files}
+            found = {key: saved[key] for key in saved.files}
+        used(path)
+        return found
     except Exception:  # noqa: BLE001 -- none yet, or unreadable (truncated, another
         pass  # format): computed again and written over, never trusted
     result = {key: np.asarray(value) for key, value in fn(*args).items()}
