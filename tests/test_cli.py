@@ -205,3 +205,13 @@ def test_bench_writes_its_line_and_scaling_table(tmp_path):
     assert table[0].startswith("leaves,trials,seconds") and len(table) == 3
     assert line["dubins_pairs"] == 1000 and line["dubins_s"] > 0
     assert "reference: " in done.stdout and "warm-up pass" in done.stdout
+
+
+@pytest.mark.parametrize("args", [["cache"], ["plan", str(UH), "--json"]])
+def test_a_reader_that_goes_away_gets_no_traceback(args):
+    # `mcres plan --json | head -c 100`: the pipe is closed before the command prints
+    p = subprocess.Popen([sys.executable, "-m", "mcres.cli", *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()
+    assert p.wait(timeout=120) == 1
+    assert p.stderr.read() == b""

@@ -35,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         from ..util.cache import trim_after_command
 
         trim_after_command()
+        sys.stdout.flush()  # here, where a closed pipe is caught below
         return code
     except ConfigError as err:
         print(f"mcres: error: {err}", file=sys.stderr)
@@ -42,6 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mcres: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`mcres cache | head -1`): no traceback,
+        # and nothing more for the interpreter to flush into the closed pipe at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 def entry(argv: list[str] | None = None) -> None:
