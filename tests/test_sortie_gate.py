@@ -5,6 +5,7 @@ nothing behind."""
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -35,8 +36,10 @@ def builds(monkeypatch):
 
 
 def _files(folder):
-    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*")
-            if p.is_file() and "xla" not in p.parts}
+    """Each entry's inode and size: a file written again (atomically, a new inode) differs.
+    Not its mtime, which a read sets (the cache's last use)."""
+    return {p.relative_to(folder): (p.stat().st_ino, p.stat().st_size)
+            for p in folder.rglob("*") if p.is_file() and "xla" not in p.parts}
 
 
 def test_second_check_reads_the_sortie_tables_from_the_cache(tmp_path, monkeypatch, builds,
@@ -50,9 +53,12 @@ def test_second_check_reads_the_sortie_tables_from_the_cache(tmp_path, monkeypat
     assert len(builds) == 1
     saved = _files(cache)
     assert any(p.parts[0] == "sortie-arrivals" for p in saved), saved
+    [table] = (cache / "sortie-arrivals").iterdir()
+    os.utime(table, (1e9, 1e9))  # last used in 2001
     assert main(["check", str(config), "--json"]) == 0
     assert len(builds) == 1  # read back, not rebuilt
     assert _files(cache) == saved  # no new or rewritten table
+    assert table.stat().st_mtime > 1e9  # marked used, for the cache's trim
     second = json.loads(capsys.readouterr().out)
     assert [v["estimate"] for v in second["verdicts"]] == [v["estimate"]
                                                          for v in first["verdicts"]]
