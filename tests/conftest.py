@@ -2,6 +2,8 @@
 
 import logging
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -19,6 +21,28 @@ def coarse(config, **transitions):
     """``config`` on the coarse phase grid ``GRID`` (and any other ``transitions:`` fields)."""
     t = config.transitions.model_copy(update={"phase_grid": GRID, **transitions})
     return config.model_copy(update={"transitions": t})
+
+
+#: The session's XLA:CPU setting: its classic emitters instead of the fusion emitters that are
+#: the default. Most of the suite's time is XLA compiling each test's programs, and the
+#: classic emitters compile them in about 40 % less time (the suite: 888 -> 534 s of XLA
+#: compiles, 825 -> 574 s wall, 2-core VM); the programs run at about the same speed or up
+#: to a tenth slower. Results are the same either way (tests/test_xla_setting.py).
+SUITE_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def pytest_configure(config):
+    """Add :data:`SUITE_XLA_FLAG` to ``XLA_FLAGS`` before any test starts JAX; the xdist
+    workers and the subprocesses of tests inherit it. XLA aborts on a flag it does not know,
+    so a JAX without this one (a later release) is asked first, and keeps its defaults."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get("PYTEST_XDIST_WORKER") or SUITE_XLA_FLAG in flags:
+        return  # a worker: the controller decided, and its environment is this one's
+    flags = f"{flags} {SUITE_XLA_FLAG}".strip()
+    probe = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
+                           env={**os.environ, "XLA_FLAGS": flags}, capture_output=True)
+    if probe.returncode == 0:
+        os.environ["XLA_FLAGS"] = flags
 
 
 #: JAX's persistent compilation cache takes a file lock around each entry only when it has a
