@@ -26,8 +26,9 @@ def coarse(config, **transitions):
 #: The session's XLA:CPU setting: its classic emitters instead of the fusion emitters that are
 #: the default. Most of the suite's time is XLA compiling each test's programs, and the
 #: classic emitters compile them in about 40 % less time (the suite: 888 -> 534 s of XLA
-#: compiles, 825 -> 574 s wall, 2-core VM); the programs run at about the same speed or up
-#: to a tenth slower. Results are the same either way (tests/test_xla_setting.py).
+#: compiles, 825 -> 574 s wall, 2-core VM), though the programs they make run up to a third
+#: slower, which is why mcres itself keeps the defaults. Results are the same either way
+#: (tests/test_xla_setting.py).
 SUITE_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
