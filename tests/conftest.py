@@ -41,15 +41,10 @@ def pytest_configure(config):
         return  # a worker: the controller decided, and its environment is this one's
     flags = f"{flags} {SUITE_XLA_FLAG}".strip()
     probe = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
-                           env={**os.environ, "XLA_FLAGS": flags}, capture_output=True)
+                           env={**os.environ, "XLA_FLAGS": flags}, capture_output=True,
+                           timeout=300)
     if probe.returncode == 0:
         os.environ["XLA_FLAGS"] = flags
-
-
-#: JAX's persistent compilation cache takes a file lock around each entry only when it has a
-#: size limit; the test session's xdist workers (and their subprocesses) share one cache, so
-#: give it a limit no run reaches, and no reader sees an entry half written.
-CACHE_LIMIT = 1 << 40
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -57,7 +52,9 @@ def _cache_folder(tmp_path_factory):
     """The command line's cache (compiled programs, arrival tables) in a folder of the test
     session, never the user's; subprocesses inherit it. Under xdist every worker of the
     session uses the same folder (as the subprocesses of one serial session do), so a program
-    one worker compiled the other reads; this process keeps its programs there too."""
+    one worker compiled the other reads; this process keeps its programs there too. JAX
+    locks that folder around each entry it reads or writes (mcres gives its cache a limit:
+    :data:`mcres.util.cache.JAX_LIMIT`), so no reader sees an entry half written."""
     from mcres.util.cache import enable_compilation_cache
 
     if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -65,14 +62,11 @@ def _cache_folder(tmp_path_factory):
         folder.mkdir(exist_ok=True)
     else:
         folder = tmp_path_factory.mktemp("mcres-cache")
-    saved = {k: os.environ.get(k) for k in ("MCRES_CACHE_DIR", "JAX_COMPILATION_CACHE_MAX_SIZE",
-                                            "MCRES_CACHE_MAX_SIZE")}
+    saved = {k: os.environ.get(k) for k in ("MCRES_CACHE_DIR", "MCRES_CACHE_MAX_SIZE")}
     os.environ["MCRES_CACHE_DIR"] = str(folder)
     # No trimming of the shared folder: a command ending in one worker would delete what the
     # other is using (the trim itself is tested on folders of its own).
     os.environ["MCRES_CACHE_MAX_SIZE"] = "0"
-    os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(CACHE_LIMIT)
-    jax.config.update("jax_compilation_cache_max_size", CACHE_LIMIT)
     enable_compilation_cache(folder)
     yield
     for key, value in saved.items():

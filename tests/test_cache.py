@@ -60,7 +60,6 @@ def test_a_rerun_compiles_nothing_and_no_cache_writes_nothing(uh_config, tmp_pat
     cache = tmp_path / "cache"
     # The user's setting: the test session's cache size limit (conftest) left out.
     env = {**os.environ, "MCRES_CACHE_DIR": str(cache)}
-    env.pop("JAX_COMPILATION_CACHE_MAX_SIZE", None)
     env.pop("MCRES_CACHE_MAX_SIZE", None)  # its default limit, far above this folder
 
     def run(*flags):
@@ -76,11 +75,10 @@ def test_a_rerun_compiles_nothing_and_no_cache_writes_nothing(uh_config, tmp_pat
     # Every program compiled is written to the cache (no minimum compile time), so a rerun
     # that adds no entry compiled nothing.
     assert run() == first
-    # Over its size limit, a run deletes the entry used least recently, here one left by
-    # an older version, and keeps what it used itself.
-    size = sum(p.stat().st_size for p in cache.rglob("*") if p.is_file())
+    # Over its size limit, a run deletes what it did not use, here an entry left by an older
+    # version, and keeps every entry it used itself, however far over the limit they are.
     stale = cache / "arrivals" / "stale.npz"
     stale.write_bytes(bytes(4096))
     os.utime(stale, (1e9, 1e9))
-    env["MCRES_CACHE_MAX_SIZE"] = str(size)
+    env["MCRES_CACHE_MAX_SIZE"] = "1"
     assert run() == first

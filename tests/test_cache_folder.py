@@ -9,7 +9,7 @@ import pytest
 
 from mcres.cli import main
 from mcres.util import cache
-from mcres.util.saved_arrays import saved_arrays
+from mcres.util import saved_arrays as saved
 
 DAY = 86400.0
 
@@ -42,7 +42,9 @@ def folder(tmp_path, monkeypatch):
 
 
 def names(folder):
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+    """The files in ``folder``, but for hidden ones (the lock JAX and the trim take)."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*")
+                  if p.is_file() and not p.name.startswith("."))
 
 
 def test_entries_pair_jax_files_and_skip_what_is_not_mcres(folder):
@@ -74,19 +76,28 @@ def test_trim_spares_what_the_command_used_and_zero_means_no_limit(folder):
 
 
 @pytest.mark.parametrize("text, size", [("", cache.DEFAULT_MAX_SIZE), ("0", 0), ("123", 123),
-                                        ("500M", 500 << 20), ("1.5G", 3 << 29),
-                                        ("2GiB", 2 << 30), ("4kb", 4096)])
+                                        ("123B", 123), ("500M", 500 << 20), ("1.5G", 3 << 29),
+                                        ("2GiB", 2 << 30), ("4kb", 4096), ("0.5K", 512)])
 def test_the_size_limit_reads_sizes_with_units(monkeypatch, text, size):
     monkeypatch.setenv("MCRES_CACHE_MAX_SIZE", text)
     assert cache.max_size() == size
 
 
-def test_a_hit_marks_the_entry_used():
+@pytest.mark.parametrize("text", ["lots", "-1", "0.5", "1.5", "0K", "100iB", "2 GB extra"])
+def test_a_size_that_is_not_one_is_refused(monkeypatch, text):
+    # "0.5" would be 0 bytes, which means no limit: a fraction needs its unit
+    monkeypatch.setenv("MCRES_CACHE_MAX_SIZE", text)
+    with pytest.raises(ValueError, match="MCRES_CACHE_MAX_SIZE: expected a size"):
+        cache.max_size()
+
+
+def test_a_hit_marks_the_entry_used(tmp_path, monkeypatch):
+    monkeypatch.setattr(saved, "cache_folder", lambda: tmp_path / "arrays")
     value = np.arange(7)
-    first = saved_arrays("test_touch", lambda a: {"a": a * 2}, value)
-    [path] = (cache.cache_dir() / "arrays").glob("test_touch-*.npz")
+    first = saved.saved_arrays("test_touch", lambda a: {"a": a * 2}, value)
+    [path] = (tmp_path / "arrays").glob("test_touch-*.npz")
     os.utime(path, (time.time() - 30 * DAY,) * 2)
-    again = saved_arrays("test_touch", lambda a: {"a": a * 3}, value)  # read, not computed
+    again = saved.saved_arrays("test_touch", lambda a: {"a": a * 3}, value)  # read, not run
     np.testing.assert_array_equal(again["a"], first["a"])
     assert path.stat().st_mtime == pytest.approx(time.time(), abs=60)
 
@@ -99,6 +110,26 @@ def test_a_command_trims_the_folders_it_used_when_it_ends(folder, monkeypatch, c
     # everything last used before the command's start goes, down to 1 KiB; the entry it
     # used (the program, a day ago by this clock, after the start 3 days ago) stays
     assert names(folder) == ["notes.txt", "other/big.bin", "programs/new.jaxexport"]
+
+
+def test_entries_jax_wrote_without_a_limit_get_their_stamps(tmp_path):
+    # with a limit JAX reads every entry's stamp before it writes one, and writes nothing
+    # where one is missing: a folder of an earlier mcres would have stopped the cache
+    old = entry(tmp_path, "xla/jit_g-old-cache", 100, 3)
+    entry(tmp_path, "xla/jit_f-new-cache", 100, 1)
+    stamp = entry(tmp_path, "xla/jit_f-new-atime", 8, 0)
+    before = stamp.read_bytes()
+    cache._stamp_unstamped(tmp_path / "xla")
+    written = (tmp_path / "xla" / "jit_g-old-atime").read_bytes()
+    assert int.from_bytes(written, "little") == old.stat().st_mtime_ns
+    assert stamp.read_bytes() == before
+
+
+def test_a_command_without_the_cache_ignores_the_limit(folder, monkeypatch, capsys):
+    monkeypatch.setenv("MCRES_CACHE_MAX_SIZE", "lots")  # no cache used: not read, no exit 2
+    configs = os.path.join(os.path.dirname(__file__), "..", "configs")
+    assert main(["plan", os.path.join(configs, "campus.yaml")]) == 0
+    assert "UAVs" in capsys.readouterr().out
 
 
 def test_mcres_cache_lists_the_parts_and_clears_only_them(folder, monkeypatch, capsys):

@@ -213,5 +213,5 @@ def test_a_reader_that_goes_away_gets_no_traceback(args):
     p = subprocess.Popen([sys.executable, "-m", "mcres.cli", *args],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     p.stdout.close()
-    assert p.wait(timeout=120) == 1
-    assert p.stderr.read() == b""
+    _, err = p.communicate(timeout=120)
+    assert (p.returncode, err) == (1, b"")

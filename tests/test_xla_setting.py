@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import CONFIGS, SUITE_XLA_FLAG, coarse
 
 HERE = Path(__file__).resolve().parent
@@ -48,6 +49,8 @@ def results() -> dict:
 
 
 def test_the_default_emitters_give_the_suites_results():
+    if SUITE_XLA_FLAG not in os.environ.get("XLA_FLAGS", ""):
+        pytest.skip("this JAX does not know the flag: the session runs XLA's defaults")
     default = os.environ.get("XLA_FLAGS", "").replace(SUITE_XLA_FLAG, "").strip()
     env = {**os.environ, "XLA_FLAGS": default, "PYTHONPATH": str(HERE),
            "JAX_ENABLE_COMPILATION_CACHE": "false"}  # compiled here, not read back

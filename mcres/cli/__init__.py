@@ -43,10 +43,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mcres: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # the reader went away (`mcres cache | head -1`): no traceback,
-        # and nothing more for the interpreter to flush into the closed pipe at exit
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except BrokenPipeError:
+        if not _stdout_gone():
+            raise  # another pipe: a fault to see
+        # The reader went away (`mcres plan --json | head -c 100`): no traceback, and
+        # nothing more for the interpreter to flush into the closed pipe at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
         return 1
+
+
+def _stdout_gone() -> bool:
+    """Whether stdout is a pipe whose reader has closed it (poll says POLLERR)."""
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no descriptor (a notebook, capsys)
+        return False
 
 
 def entry(argv: list[str] | None = None) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +24,11 @@ from pathlib import Path
 #: trims or clears, so a cache folder pointed at a shared place loses nothing else.
 PARTS = ("xla", "programs", "arrays", "arrivals", "selection", "sortie-arrivals")
 
-DEFAULT_MAX_SIZE = 2 << 30  # about fifteen sortie class tables of UH
+DEFAULT_MAX_SIZE = 2 << 30  # about sixteen sortie class tables of UH
+#: JAX's own limit on ``xla/``, far above any folder: only with a limit does JAX stamp each
+#: entry's last use (``<key>-atime``, rewritten on every hit) and lock the folder while it
+#: reads and writes, which :func:`trim` needs; the size itself is :func:`max_size`'s to keep.
+JAX_LIMIT = 1 << 40
 _UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
 _enabled: dict[str, float] = {}  # the folder this process compiles into -> since when
@@ -47,8 +52,24 @@ def enable_compilation_cache(folder: Path) -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
+    if jax.config.jax_compilation_cache_max_size == -1:  # unless the user set one
+        _stamp_unstamped(Path(folder) / "xla")
+        jax.config.update("jax_compilation_cache_max_size", JAX_LIMIT)
     # A second behind the clock: a file's times can round down to the second.
     _enabled.setdefault(str(folder), time.time() - 1.0)
+
+
+def _stamp_unstamped(xla: Path) -> None:
+    """Give each entry JAX wrote without a limit its ``-atime`` stamp (its write time): with
+    a limit, JAX reads one for every entry before it writes a new one, and on a missing one
+    it writes nothing (a warning, and a compile again in every later run)."""
+    for entry in xla.glob("*-cache"):
+        stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+        if not stamp.exists():
+            try:
+                stamp.write_bytes(entry.stat().st_mtime_ns.to_bytes(8, "little"))
+            except OSError:
+                pass
 
 
 def max_size() -> int:
@@ -58,19 +79,23 @@ def max_size() -> int:
     text = os.environ.get("MCRES_CACHE_MAX_SIZE", "").strip()
     if not text:
         return DEFAULT_MAX_SIZE
-    match = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([KMGT]?)(?:i?B)?", text, re.IGNORECASE)
-    if match is None:
+    # A fraction needs a unit: "0.5" would otherwise be 0 bytes, which means no limit.
+    match = re.fullmatch(r"(\d+)\s*(?:B)?|(\d+(?:\.\d+)?)\s*([KMGT])(?:i?B)?", text,
+                         re.IGNORECASE)
+    if match is None or (match.group(2) and float(match.group(2)) == 0):
         from ..config import ConfigError
 
         raise ConfigError("MCRES_CACHE_MAX_SIZE", f"expected a size such as 2G, 500M or 0 "
                                                   f"(no limit), got {text!r}")
-    return int(float(match.group(1)) * _UNITS[match.group(2).upper()])
+    if match.group(1) is not None:
+        return int(match.group(1))
+    return int(float(match.group(2)) * _UNITS[match.group(3).upper()])
 
 
 def used(path: Path) -> None:
     """Mark the cache entry ``path`` as just used (its modification time), so that
     :func:`trim` keeps it over entries nobody reads. mcres's readers call this on a hit;
-    JAX's ``xla/`` entries are judged by their access times instead."""
+    JAX rewrites an ``xla/`` entry's stamp itself (:data:`JAX_LIMIT`)."""
     try:
         os.utime(path)
     except OSError:  # gone meanwhile (another process trimmed it) or read-only: no matter
@@ -90,7 +115,8 @@ class Entry:
 
 def entries(folder: Path) -> list[Entry]:
     """Every entry in the parts of the cache ``folder`` (:data:`PARTS`), least recently used
-    first. Hidden files (locks, files being written) are not entries."""
+    first (by modification time: :func:`used`, JAX's stamps). Hidden files (locks, files
+    being written) are not entries."""
     found = []
     for part in PARTS:
         try:
@@ -100,8 +126,8 @@ def entries(folder: Path) -> list[Entry]:
             continue
         groups: dict[str, list[Path]] = {}
         for path in names:
-            # JAX's eviction keeps "<key>-atime" beside "<key>-cache" and reads it for every
-            # entry: the two go together, or its next eviction fails on the orphan.
+            # "<key>-atime" beside "<key>-cache" is the entry's last use: the two are one
+            # entry, and go together (JAX reads the stamp of every entry it lists).
             key = re.sub(r"-(cache|atime)$", "", path.name) if part == "xla" else path.name
             groups.setdefault(key, []).append(path)
         for files in groups.values():
@@ -110,7 +136,7 @@ def entries(folder: Path) -> list[Entry]:
             except OSError:
                 continue
             found.append(Entry(part, tuple(files), sum(s.st_size for s in stats),
-                               max(max(s.st_mtime, s.st_atime) for s in stats)))
+                               max(s.st_mtime for s in stats)))
     return sorted(found, key=lambda e: e.last_used)
 
 
@@ -123,20 +149,45 @@ def trim(folder: Path, limit: int, keep_since: float = float("inf")) -> tuple[in
     found = entries(folder)
     total = sum(e.size for e in found)
     removed = freed = 0
-    for entry in found:
-        if total <= limit or entry.last_used >= keep_since:
-            break  # sorted by last use: every later entry is newer still
-        for path in sorted(entry.files, key=lambda p: not p.name.endswith("-cache")):
-            path.unlink(missing_ok=True)
-        total -= entry.size
-        removed, freed = removed + 1, freed + entry.size
+    with _jax_lock(Path(folder) / "xla"):
+        for entry in found:
+            if total <= limit or entry.last_used >= keep_since:
+                break  # sorted by last use: every later entry is newer still
+            # "-cache" first: JAX skips a lone stamp, but reads the stamp of every entry
+            for path in sorted(entry.files, key=lambda p: not p.name.endswith("-cache")):
+                path.unlink(missing_ok=True)
+            total -= entry.size
+            removed, freed = removed + 1, freed + entry.size
     return removed, freed
+
+
+@contextmanager
+def _jax_lock(xla: Path):
+    """The lock JAX takes around each read and write of ``xla/`` (with a limit set): held
+    while entries go, no JAX process reads one half deleted. Where it is not to be had in
+    a few seconds (or JAX never made the folder), the trim goes on without it: JAX takes a
+    vanished entry for a miss."""
+    import filelock
+
+    lock = filelock.FileLock(xla / ".lockfile") if xla.is_dir() else None
+    try:
+        if lock is not None:
+            lock.acquire(timeout=5)
+    except (filelock.Timeout, OSError):
+        lock = None
+    try:
+        yield
+    finally:
+        if lock is not None:
+            lock.release()
 
 
 def trim_after_command() -> None:
     """:func:`trim` each folder this process compiled into, sparing what it used: called
     once a command has written everything. A folder that cannot be trimmed (read-only,
     another process deleting the same entries) is left as it is."""
+    if not _enabled:
+        return  # a command that kept no cache: nothing to trim, and no limit to read
     limit = max_size()
     for folder, since in _enabled.items():
         try:
