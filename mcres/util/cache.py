@@ -29,7 +29,7 @@ DEFAULT_MAX_SIZE = 2 << 30  # about sixteen sortie class tables of UH
 #: entry's last use (``<key>-atime``, rewritten on every hit) and lock the folder while it
 #: reads and writes, which :func:`trim` needs; the size itself is :func:`max_size`'s to keep.
 JAX_LIMIT = 1 << 40
-_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+_UNITS = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
 _enabled: dict[str, float] = {}  # the folder this process compiles into -> since when
 
@@ -73,8 +73,8 @@ def _stamp_unstamped(xla: Path) -> None:
 
 
 def max_size() -> int:
-    """``$MCRES_CACHE_MAX_SIZE`` in bytes: a whole number, optionally with K, M, G or T
-    (powers of 1024, an optional ``iB`` or ``B`` after them); 0 means no limit. Unset:
+    """``$MCRES_CACHE_MAX_SIZE`` in bytes: a whole number of bytes, or a number with K, M, G
+    or T (powers of 1024, an optional ``iB`` or ``B`` after them); 0 means no limit. Unset:
     :data:`DEFAULT_MAX_SIZE`. Anything else is a ConfigError naming the variable."""
     text = os.environ.get("MCRES_CACHE_MAX_SIZE", "").strip()
     if not text:
