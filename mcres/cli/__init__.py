@@ -12,6 +12,7 @@ import sys
 
 from .. import __version__
 from ..config import ConfigError
+from ..util.cache import trim_after_command
 from . import cache, design, places, runs
 
 
@@ -32,8 +33,6 @@ def main(argv: list[str] | None = None) -> int:
         code = args.func(args)
         # Once everything is written: the entries nobody used for longest go while the
         # folder is over its size (a no-op for a command that kept no cache).
-        from ..util.cache import trim_after_command
-
         trim_after_command()
         sys.stdout.flush()  # here, where a closed pipe is caught below
         return code

@@ -24,21 +24,23 @@ def cmd_cache(args) -> int:
         print(f"deleted {count} entries ({_size(size)}) from {folder}")
         return 0
     found = cache.entries(folder)
-    parts = {part: [e for e in found if e.part == part] for part in cache.PARTS}
+    parts = {}
+    for part in cache.PARTS:
+        es = [e for e in found if e.part == part]
+        parts[part] = {"entries": len(es), "bytes": sum(e.size for e in es),
+                       "last_used": max((e.last_used for e in es), default=None)}
     if args.json:
-        print(json.dumps({"folder": str(folder), "max_size_bytes": limit, "parts": {
-            part: {"entries": len(es), "bytes": sum(e.size for e in es),
-                   "last_used": max((e.last_used for e in es), default=None)}
-            for part, es in parts.items()}}))
+        print(json.dumps({"folder": str(folder), "max_size_bytes": limit, "parts": parts}))
         return 0
     kept = f"kept under {_size(limit)}" if limit else "no size limit"
     print(f"{folder} ({kept}: MCRES_CACHE_MAX_SIZE)")
     print(f"{'part':<16}{'entries':>8}{'size':>12}  last used")
-    for part, es in parts.items():
-        last = max((e.last_used for e in es), default=None)
+    for part, p in parts.items():
+        last = p["last_used"]
         when = datetime.datetime.fromtimestamp(last).strftime("%Y-%m-%d %H:%M") if last else "-"
-        print(f"{part:<16}{len(es):>8}{_size(sum(e.size for e in es)):>12}  {when}")
-    print(f"{'total':<16}{len(found):>8}{_size(sum(e.size for e in found)):>12}")
+        print(f"{part:<16}{p['entries']:>8}{_size(p['bytes']):>12}  {when}")
+    total = sum(p["bytes"] for p in parts.values())
+    print(f"{'total':<16}{len(found):>8}{_size(total):>12}")
     return 0
 
 

@@ -64,7 +64,7 @@ def _stamp_unstamped(xla: Path) -> None:
     a limit, JAX reads one for every entry before it writes a new one, and on a missing one
     it writes nothing (a warning, and a compile again in every later run)."""
     for entry in xla.glob("*-cache"):
-        stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+        stamp = entry.with_name(entry.name.removesuffix("-cache") + "-atime")
         if not stamp.exists():
             try:
                 stamp.write_bytes(entry.stat().st_mtime_ns.to_bytes(8, "little"))
