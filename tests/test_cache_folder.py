@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import CONFIGS
 
 from mcres.cli import main
 from mcres.util import cache
@@ -105,8 +106,7 @@ def test_a_hit_marks_the_entry_used(tmp_path, monkeypatch):
 def test_a_command_trims_the_folders_it_used_when_it_ends(folder, monkeypatch, capsys):
     monkeypatch.setattr(cache, "_enabled", {str(folder): time.time() - 3 * DAY})
     monkeypatch.setenv("MCRES_CACHE_MAX_SIZE", "1K")
-    configs = os.path.join(os.path.dirname(__file__), "..", "configs")
-    assert main(["plan", os.path.join(configs, "campus.yaml")]) == 0
+    assert main(["plan", str(CONFIGS / "campus.yaml")]) == 0
     # everything last used before the command's start goes, down to 1 KiB; the entry it
     # used (the program, a day ago by this clock, after the start 3 days ago) stays
     assert names(folder) == ["notes.txt", "other/big.bin", "programs/new.jaxexport"]
@@ -127,8 +127,7 @@ def test_entries_jax_wrote_without_a_limit_get_their_stamps(tmp_path):
 
 def test_a_command_without_the_cache_ignores_the_limit(folder, monkeypatch, capsys):
     monkeypatch.setenv("MCRES_CACHE_MAX_SIZE", "lots")  # no cache used: not read, no exit 2
-    configs = os.path.join(os.path.dirname(__file__), "..", "configs")
-    assert main(["plan", os.path.join(configs, "campus.yaml")]) == 0
+    assert main(["plan", str(CONFIGS / "campus.yaml")]) == 0
     assert "UAVs" in capsys.readouterr().out
 
 

@@ -8,16 +8,12 @@ import json
 import os
 
 import pytest
+from conftest import TIMED as SORTIES
 
 from mcres.cli import main
 
-# Timed sorties on a small area, a coarse phase grid: the sortie class tables take seconds.
-TIMED = """
-area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
-vehicle: {min_loiter_radius: 60, speed: 15}
-transitions: {enabled: true, phase_grid: 12}
-mission: {duration_s: 3600, mtbf_s: 1200}
-run: {trials: 32}
+# conftest's timed sorties, with a gate to judge them
+TIMED = SORTIES + """run: {trials: 32}
 expect:
   - {metric: mission_coverage_mean, op: "<=", value: 1.0}
 """

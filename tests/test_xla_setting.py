@@ -12,17 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, SUITE_XLA_FLAG, coarse
+from conftest import CONFIGS, SUITE_XLA_FLAG, TIMED, coarse
 
 HERE = Path(__file__).resolve().parent
-
-# Timed sorties on a small area (as in test_sortie_gate): flights, coverage integrals, times.
-TIMED = """
-area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
-vehicle: {min_loiter_radius: 60, speed: 15}
-transitions: {enabled: true, phase_grid: 12}
-mission: {duration_s: 3600, mtbf_s: 1200}
-"""
 
 
 def _fields(totals) -> dict:
