@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import random
 
+import numpy as np
 import pytest
 
 from mcres.config import load_config
@@ -67,6 +69,43 @@ def test_failure_under_a_promoted_uav_moves_nothing(uh):
     events = run_events(uh, [(0.0, [u]), (10.0, [other])])
     assert events[1].outcome.moves == [] and events[1].outcome.success
     assert events[1].outcome.level[other] == 0
+
+
+def test_one_failure_at_level_1_or_2_of_a_covered_fleet_acts_in_its_level_2_cell(uh):
+    # The claim an event-local engine starts from (benchmarks/sortie_events.py): then only
+    # the failed UAV's level-2 cell S can need a UAV, and if nobody above level 1 covers S
+    # and some leaf of S lost its own, the lowest id left on S's leaves moves up over S.
+    rng = np.random.default_rng(4)
+    n = len(uh.cells[0])
+    leaves = [tuple(ij) for ij in uh.cells[0].tolist()]
+    parent = lambda cell, lv: (cell[0] >> (2 - lv), cell[1] >> (2 - lv))  # noqa: E731
+    seen = collections.Counter()
+    for _ in range(6):
+        run = sortie(uh, rng.exponential(4000.0, n).tolist(), 14400.0)
+        level, cell, full = [1] * n, list(leaves), True
+        for event in run.events:
+            (u,) = event.failed
+            if full and level[u] <= 2:
+                S = parent(cell[u], level[u])
+                kids = [v for v in range(n) if parent(leaves[v], 1) == S]
+                left = [v for v in kids if v != u and level[v] == 1]
+                over = [v for v in range(n) if v != u and level[v] >= 2
+                        and (S[0] >> (level[v] - 2), S[1] >> (level[v] - 2)) == cell[v]]
+                moves = [(m.uav, m.kind, m.from_level, m.to_level, m.to_cell)
+                         for m in event.outcome.moves]
+                if over or len(left) == len(kids):
+                    assert moves == [], event
+                    seen["none"] += 1
+                elif left:
+                    assert moves == [(min(left), "promote", 1, 2, S)], event
+                    seen["promote"] += 1
+                else:  # an orphan: lending or the levels above
+                    assert all(m[1:4] != ("promote", 1, 2) for m in moves), event
+                    seen["orphan"] += 1
+            level = event.outcome.level
+            cell = [c if lv else None for c, lv in zip(event.outcome.cell, level)]
+            full = event.outcome.success
+    assert min(seen.values()) > 10 and len(seen) == 3, seen
 
 
 def test_planned_state_keeps_one_uav_per_cell_and_level(uh):
