@@ -12,7 +12,7 @@ an engine working near the failure would not settle (issue 16, item 9), in two s
 
 - ``cell``: a single failure at level 1 or 2 of a fully covered fleet that moves nobody or
   promotes one UAV to level 2, settled inside the failed UAV's level-2 cell;
-- ``block``: the same failure (or one at level 3) whose rules also lend at level 2 (with
+- ``near``: the same failure (or one at level 3) whose rules also lend at level 2 (with
   the lender's own promotion) or promote one UAV to level 3: settled inside the level-2
   cell's neighbours and its level-3 parent.
 
@@ -34,7 +34,7 @@ from mcres.sim.model import Model
 #: The moves of an event settled inside the failed UAV's level-2 cell, and those settled
 #: near it (its neighbours at level 2, its level-3 parent).
 CELL = {(), (("promote", 1, 2),)}
-BLOCK = CELL | {(("lend", 1, 2),), (("lend", 1, 2), ("lender-promote", 1, 2)),
+NEAR = CELL | {(("lend", 1, 2),), (("lend", 1, 2), ("lender-promote", 1, 2)),
                 (("promote", 1, 3),), (("promote", 2, 3),)}
 
 
@@ -53,7 +53,7 @@ def kinds(packing, duration: float, mtbf: float, sorties: int, seed: int = 0):
             moves = tuple((m.kind, m.from_level, m.to_level) for m in event.outcome.moves)
             single = full and len(event.failed) == 1
             rows.append((k, top, moves, single and top <= 2 and moves in CELL,
-                         single and top <= 3 and moves in BLOCK))
+                         single and top <= 3 and moves in NEAR))
             level, full = event.outcome.level, event.outcome.success
     return rows
 
@@ -81,8 +81,8 @@ def main(argv=None) -> None:
     last = max(r[0] for r in rows)
     for start in range(0, last + 1, args.band):
         band = [r for r in rows if start <= r[0] < start + args.band]
-        cell, block = (sum(not r[i] for r in band) / len(band) for i in (3, 4))
-        print(f"  {start:4d}-{start + args.band - 1:<4d} {cell:6.1%} {block:6.1%}  of {len(band)}")
+        cell, near = (sum(not r[i] for r in band) / len(band) for i in (3, 4))
+        print(f"  {start:4d}-{start + args.band - 1:<4d} {cell:6.1%} {near:6.1%}  of {len(band)}")
 
 
 if __name__ == "__main__":
