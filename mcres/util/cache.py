@@ -153,12 +153,17 @@ def trim(folder: Path, limit: int, keep_since: float = float("inf")) -> tuple[in
         for entry in found:
             if total <= limit or entry.last_used >= keep_since:
                 break  # sorted by last use: every later entry is newer still
-            # "-cache" first: JAX skips a lone stamp, but reads the stamp of every entry
-            for path in sorted(entry.files, key=lambda p: not p.name.endswith("-cache")):
-                path.unlink(missing_ok=True)
+            _delete(entry)
             total -= entry.size
             removed, freed = removed + 1, freed + entry.size
     return removed, freed
+
+
+def _delete(entry: Entry) -> None:
+    """Delete an entry's files: "-cache" first, as JAX skips a lone stamp but reads the
+    stamp of every entry it lists."""
+    for path in sorted(entry.files, key=lambda p: not p.name.endswith("-cache")):
+        path.unlink(missing_ok=True)
 
 
 @contextmanager
@@ -200,9 +205,9 @@ def clear(folder: Path) -> tuple[int, int]:
     """Delete every entry of the cache ``folder``'s parts (and the parts' folders, once
     empty); anything else in ``folder`` stays. Returns the entries and bytes deleted."""
     found = entries(folder)
+    # Without JAX's lock, which would leave its lock file behind in the emptied folder.
     for entry in found:
-        for path in entry.files:
-            path.unlink(missing_ok=True)
+        _delete(entry)
     for part in PARTS:
         try:
             (Path(folder) / part).rmdir()
