@@ -79,6 +79,12 @@ def test_the_console_gives_one_sortie_line_per_sweep_point(tmp_path, capsys):
         line = next(t for t in lines if t.startswith(f"  mission.mtbf_s = {value:g}:"))
         assert f"kept to the end {1 - loss['lost_fraction']:.4f}" in line
         assert f"loss time p05 {loss['p05']:g} s" in line
+    # The totals give the sorties their own seconds, beside the plain trials' (48 at each
+    # of the 4 settings: the headline and the 3 points).
+    timings = json.loads((out / "summary.json").read_text())["provenance"]["timings_s"]
+    total = next(t for t in lines if " trials in " in t)
+    assert total.startswith("192 trials in ") and (
+        f", 48 sorties per point in {timings['sorties']:.1f} s; results in " in total)
 
 
 def test_check_judges_sortie_metrics_at_each_point(tmp_path, capsys):

@@ -91,11 +91,25 @@ def cmd_run(args) -> int:
                       f"undetected {p['undetected_rate']:.4f}, unreached "
                       f"{p['unreached_rate']:.4f}, max hops {p['max_hops']}"
                       + (f", recovery {rt['mean']:.2f} s (p95 {rt['p95']:g} s)" if rt else ""))
-        print(f"\n{result.provenance['trials'] * len(result.points):,} trials in "
-              f"{result.provenance['wall_s']:.1f} s; results in {out}/")
+        _print_totals(result, out)
         print("time: " + ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds
                                    in result.provenance["timings_s"].items()))
     return 0
+
+
+def _print_totals(result, out: Path) -> None:
+    """How many trials ran and in how long: the plain run's and, each with its own seconds
+    (compiles and tables included), the sorties and the radio runs."""
+    timings = result.provenance["timings_s"]
+    parts = [f"{result.provenance['trials'] * len(result.points):,} trials in "
+             f"{result.provenance['wall_s']:.1f} s"]
+    if result.mission is not None:
+        # A sweep's headline may be one of its points, run once: counted per point.
+        each = " per point" if result.mission.get("sweep") else ""
+        parts.append(f"{result.mission['trials']:,} sorties{each} in {timings['sorties']:.1f} s")
+    if result.comms is not None:
+        parts.append(f"the radio runs in {timings['radio']:.1f} s")
+    print(f"\n{', '.join(parts)}; results in {out}/")
 
 
 def _print_sorties(mission: dict) -> None:
