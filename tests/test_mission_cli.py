@@ -14,6 +14,7 @@ import pytest
 
 from mcres.cli import main
 from mcres.config import ConfigError, parse_config
+from mcres.outputs.report.mission import BATCH_FIGURES
 from mcres.sim.events import run_events
 from mcres.sim.mission import mission_summary, run_mission
 from mcres.sim.model import Model
@@ -77,8 +78,11 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     # A run of sorties leads with the sortie; the plain batch at t = 0 comes second.
     assert html.index("table-mission") < html.index("table-headline")
     listed = re.findall(r'href="#(fig-[a-z-]+)"', html)  # the figures' list, in order
-    assert listed[:2] == ["fig-survival", "fig-coverage-time"] and len(listed) > 2
-    assert html.index("sorties of 1 h") < html.index("The failures at t = 0 alone")
+    assert listed[:3] == ["fig-survival", "fig-coverage-time", "fig-sortie-example"]
+    # Nobody fails at t = 0 here: the plain run's figures would show an untouched fleet.
+    assert "fig-deployment" in listed and not set(BATCH_FIGURES) & set(listed)
+    assert 'id="table-scenario"' not in html
+    assert html.index("sorties of 1 h") < html.index("No UAV fails at t = 0")
 
 
 def test_bench_times_the_sorties_it_says_it_ran(capsys):

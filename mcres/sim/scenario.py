@@ -70,6 +70,22 @@ class Scenario:
     flights: Flights | None = None  # with transitions enabled (SPEC 6)
     radio: dict | None = None  # with `comms:` (SPEC 9): detectors, hops, break-off times
 
+    @classmethod
+    def from_reference(cls, outcome) -> Scenario:
+        """The plain reference's :class:`mcres.reference.Outcome`, described the same way."""
+        return cls(
+            failed=list(outcome.failed),
+            level=list(outcome.level),
+            cell=[None if c is None else tuple(c) for c in outcome.cell],
+            moves=[Move(m.uav, m.kind, m.from_level, tuple(m.from_cell), m.to_level,
+                        tuple(m.to_cell)) for m in outcome.moves],
+            success=bool(outcome.success),
+            coverage=float(outcome.coverage),
+            qoc=float(outcome.qoc),
+            uncovered=list(outcome.uncovered),
+            levels=dict(outcome.levels),
+        )
+
 
 def _describe(packing: Packing, tables: Tables, mask, outcome, trace, start=None) -> Scenario:
     """The rules' result for the failed ``mask``, from the fresh fleet or from ``start``

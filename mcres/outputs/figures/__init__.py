@@ -25,7 +25,7 @@ from .curves import (
                      recovery_time_distribution,
                      resilience_curves,
 )
-from .maps import criticality_map, deployment_map, scenario_panels
+from .maps import criticality_map, deployment_map, scenario_panels, sortie_panels
 from .mission import coverage_over_time, mission_sweep, survival_curve
 from .paths import (
                      MAX_PATHS,
@@ -54,6 +54,7 @@ __all__ = ["LEVEL_COLOURS", "MAIN_PARAM", "MAX_PATHS", "PARAM_LABELS", "SIZE_ONL
            "comms_range", "convergence", "coverage_over_time", "criticality_map", "deployment_map", "deployment_paths", "figure_size", "flight_paths", "flight_paths_of",
            "level_colour", "level_distribution", "longest_flight", "mission_sweep", "qoc_distribution",
            "recovery_time_distribution", "resilience_curves", "scenario_panels", "setting_label",
+           "sortie_panels",
            "subset", "survival_curve", "transition_detail", "transition_paths"]
 
 

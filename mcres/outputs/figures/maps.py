@@ -1,4 +1,5 @@
-"""Figures drawn over the area: the deployment, an example scenario, the criticality map."""
+"""Figures drawn over the area: the deployment, an example scenario, an example sortie's
+event, the criticality map."""
 
 from __future__ import annotations
 
@@ -29,6 +30,10 @@ from .style import (
     level_colour,
     setting_label,
 )
+
+#: The failure a sortie's event reveals, among those before it (dark): hatched and outlined
+#: in black, as every colour but black is some level's.
+NEW_HATCH = "xxx"
 
 
 @_styled
@@ -113,6 +118,67 @@ def scenario_panels(packing: Packing, vehicle: Vehicle, scenario: Scenario,
     return fig
 
 
+@_styled
+def sortie_panels(packing: Packing, vehicle: Vehicle, before: Scenario, after: Scenario,
+                  new: list[int], time_s: float, fig: FigureBase | None = None) -> FigureBase:
+    """One event of a sortie (SPEC 8) in four panels: the plan ``before`` it, the UAVs
+    ``new`` that fail at ``time_s`` (s) among those failed before, the event's moves, and
+    the plan ``after`` it (its moves: the event's)."""
+    fig = _figure(10.0, 9.6, fig)
+    axes = fig.subplots(2, 2, sharex=True, sharey=True)
+    (a, b), (c, d) = axes
+    leaf_corners = _cell_corners(packing, 1, packing.cells[0])
+    reach = [(packing.centers(1), vehicle.min_loiter_radius)]
+    for s in (before, after):
+        reach += [(_cell_centre(packing, lv, s.cell[u])[None], loiter_radius(vehicle, lv))
+                  for u, lv in enumerate(s.level) if lv > 1]
+    for ax in axes.flat:
+        _draw_area(ax, packing.area)
+        _frame_map(ax, packing, reach)
+        ax.label_outer()
+    hours = f"{time_s / 3600:.2f} h"
+    active = sum(1 for lv in before.level if lv)
+    _final_panel(a, packing, vehicle, before, leaf_corners,
+                 title=f"(a) the plan before: {active} UAVs active")
+    failed = np.zeros(packing.n_leaves, bool)
+    failed[before.failed] = True
+    _failure_picture(b, leaf_corners, failed, 1.0)
+    _add_squares(b, leaf_corners[new], facecolor=FAILED_COLOUR, edgecolor="white",
+                 hatch=NEW_HATCH, lw=0.5, zorder=3)
+    for u in new:  # where the failing UAV flew (or was flying to): its cell and circle
+        lv, cell = before.level[u], before.cell[u]
+        centre = _cell_centre(packing, lv, cell)
+        _add_squares(b, _cell_corners(packing, lv, [cell]), facecolor="none",
+                     edgecolor="black", lw=1.8, linestyle="--", zorder=4)
+        _add_circles(b, centre[None], loiter_radius(vehicle, lv), edgecolor="black", lw=1.2,
+                     linestyle="--", zorder=4)
+        b.plot(*centre, "x", color="black", ms=9, mew=2, zorder=5)
+    who = ", ".join(str(u) for u in new)
+    b.set_title(f"(b) UAV{'s' if len(new) > 1 else ''} {who} fail{'' if len(new) > 1 else 's'}"
+                f" at {hours} ({len(before.failed)} failed before)")
+    everyone = np.zeros(packing.n_leaves, bool)
+    everyone[after.failed] = True
+    _failure_picture(c, leaf_corners, everyone, 0.55)
+    tally = _moves_panel(c, packing, vehicle, after)
+    _final_panel(d, packing, vehicle, after, leaf_corners, title=(
+        "(d) the plan after: full coverage" if after.success else
+        f"(d) the plan after: {len(after.uncovered)} leaves uncovered") + f", QoC {after.qoc:.3f}")
+    levels = sorted({lv for s in (before, after) for lv in s.level if lv})
+    handles = [Patch(facecolor=level_colour(lv), alpha=0.6, edgecolor=level_colour(lv),
+                     label=f"level {lv} (r = {loiter_radius(vehicle, lv):g} m)") for lv in levels]
+    handles += [Patch(facecolor=FAILED_COLOUR, label=f"failed before ({len(before.failed)})"),
+                Patch(facecolor=FAILED_COLOUR, edgecolor="white", hatch=NEW_HATCH,
+                      label=f"failing at {hours} ({len(new)}; its circle dashed)"),
+                Patch(facecolor=ACTIVE_FILL, label="leaf of an active UAV")]
+    if after.uncovered:
+        handles.append(Patch(facecolor="white", edgecolor="black", hatch="////",
+                             label=f"uncovered leaf ({len(after.uncovered)})"))
+    handles += [Line2D([], [], color="0.15", lw=1.2, linestyle=KIND_STYLES[k], label=k)
+                for k in KINDS if tally[k]]
+    fig.legend(handles=handles, loc="outside lower center", ncols=4, frameon=False, fontsize=8)
+    return fig
+
+
 def _failure_picture(ax, leaf_corners: np.ndarray, failed: np.ndarray, alpha: float) -> None:
     """The leaf squares (metres), survivors grey and the ``failed`` ones dark."""
     _add_squares(ax, leaf_corners[~failed], facecolor=ACTIVE_FILL, edgecolor="white",
@@ -149,9 +215,10 @@ def _moves_panel(ax, packing: Packing, vehicle: Vehicle, scenario: Scenario) -> 
 
 
 def _final_panel(ax, packing: Packing, vehicle: Vehicle, scenario: Scenario,
-                 leaf_corners: np.ndarray) -> None:
+                 leaf_corners: np.ndarray, title: str | None = None) -> None:
     """Panel (d), the final layout: every active UAV's cell and loiter circle (metres) in its
-    level's colour, and the leaves left uncovered hatched."""
+    level's colour, and the leaves left uncovered hatched; ``title`` instead of the
+    scenario's outcome."""
     L = packing.levels
     active = [u for u in range(packing.n_leaves) if scenario.level[u]]
     for level in range(L, 0, -1):  # coarse cells underneath, so level 1 reads on top
@@ -171,7 +238,7 @@ def _final_panel(ax, packing: Packing, vehicle: Vehicle, scenario: Scenario,
                      hatch="////", lw=0.8, zorder=8)
     outcome = ("full coverage restored" if scenario.success
                else f"{len(scenario.uncovered)} leaves uncovered")
-    ax.set_title(f"(d) final layout: {outcome}, QoC {scenario.qoc:.3f}")
+    ax.set_title(title or f"(d) final layout: {outcome}, QoC {scenario.qoc:.3f}")
 
 
 def _scenario_legend(vehicle: Vehicle, scenario: Scenario, tally: dict) -> list:

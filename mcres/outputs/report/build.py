@@ -30,6 +30,7 @@ from .captions import figure_specs
 from .design import coverage_figure, design_figure, design_table
 from .example import Prepared, Transits, example_scenario, transits
 from .raster import png_data_uris
+from .sortie_example import example_sortie
 from .tables import (
     flights_table,
     headline_table,
@@ -85,6 +86,7 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
     ``prepared``: the config-only parts of ``full``, if computed already."""
     run = full.headline_only() if full.config.design else full  # design points: own table
     example = example_scenario(run.model) if prepared is None else prepared.example
+    sortie = example_sortie(run.model) if prepared is None else prepared.sortie
     transit = transits(run, example)
     front = [parameter_table(run), level_table(run), packing_table(run)]
     headline = headline_table(run)
@@ -93,7 +95,7 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
         back += [transitions_table(run, transit), flights_table(transit)]
     back += [sweep_table(run)] + ([design_table(full)] if full.config.design else [])
     back += [provenance_table(run)]
-    specs = figure_specs(run, example, transit)
+    specs = figure_specs(run, example, transit, sortie)
     specs.append(coverage_figure(run))  # E_k per UAV (issue 18)
     if full.config.design:
         specs.append(design_figure(full))
@@ -106,13 +108,25 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
     mission = run.summary.get("mission")
     if mission:  # sorties (SPEC 8) lead, a sweep over mission.* first (it is the answer
         # such a run asks for); the plain batch at t = 0 follows
-        from .mission import mission_table, mission_verdict, secondary
+        from .mission import (
+            BATCH_FIGURES,
+            batch_fails_nobody,
+            mission_table,
+            mission_verdict,
+            secondary,
+        )
         front.insert(0, mission_table(mission))
-        order = ("fig-mission-sweep", "fig-survival", "fig-coverage-time")
+        order = ("fig-mission-sweep", "fig-survival", "fig-coverage-time", "fig-sortie-example")
         lead = sorted((spec for spec in specs if spec.id in order),
                       key=lambda spec: order.index(spec.id))
         specs = lead + [spec for spec in specs if spec not in lead]
-        summary = mission_verdict(mission) + " " + secondary(summary)
+        if batch_fails_nobody(run):
+            # Without failures at t = 0 the plain run's figures and the example's moves show
+            # a fleet nobody touched: the sorties are the whole result.
+            specs = [spec for spec in specs if spec.id not in BATCH_FIGURES]
+            back = [table for table in back
+                    if table.id not in ("table-scenario", "table-flights")]
+        summary = mission_verdict(mission) + " " + secondary(summary, run)
     return run, summary, front, headline, back, specs
 
 

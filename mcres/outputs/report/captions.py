@@ -13,6 +13,7 @@ from .. import figures
 from ..figures import PARAM_LABELS, setting_label
 from ..folder import SavedRun
 from .example import Example, Transits
+from .sortie_example import SortieExample
 from .tables import _swept_name
 
 
@@ -31,8 +32,8 @@ def _drawn_note(drawn: int, total: int, what: str) -> str:
             f"id (a deterministic subset).")
 
 
-def figure_specs(run: SavedRun, example: Example,
-                 transits: Transits | None = None) -> list[FigureSpec]:
+def figure_specs(run: SavedRun, example: Example, transits: Transits | None = None,
+                 sortie: SortieExample | None = None) -> list[FigureSpec]:
     packing, vehicle = run.model.packing, run.config.vehicle
     headline = run.headline
     label = setting_label(headline["params"])
@@ -101,7 +102,28 @@ def figure_specs(run: SavedRun, example: Example,
         _add_transit_specs(specs, run, transits)
     if run.summary.get("mission"):
         specs += _mission_specs(run.summary["mission"])
+        if sortie is not None:
+            specs.append(_sortie_spec(run, sortie))
     return specs
+
+
+def _sortie_spec(run: SavedRun, ex: SortieExample) -> FigureSpec:
+    """One of the run's sorties at its first loss of full coverage (SPEC 8)."""
+    after = ex.after
+    outcome = ("keeps full coverage" if after.success else
+               f"leaves {len(after.uncovered)} of {run.model.packing.n_leaves} leaves "
+               f"uncovered")
+    what = "the first that loses it" if ex.lost else "its last"
+    return FigureSpec(
+        "fig-sortie-example", "Example sortie",
+        f"One sortie of this run, {ex.why}, replayed through the plain reference with the "
+        f"failure times the Monte Carlo drew for it: its event {ex.event} ({what}), at "
+        f"{ex.time:.0f} s ({ex.time / 3600:.2f} h). (a) The plan before the event by level (a UAV "
+        f"still flying counts at its destination), (b) the failing UAV (hatched leaf, its "
+        f"circle dashed) among the UAVs failed before, (c) the event's moves, (d) the plan "
+        f"after it, which {outcome} (QoC {after.qoc:.3f}).",
+        lambda fig: figures.sortie_panels(run.model.packing, run.config.vehicle, ex.before,
+                                          after, ex.new, ex.time, fig=fig))
 
 
 def _mission_specs(mission: dict) -> list[FigureSpec]:

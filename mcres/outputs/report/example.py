@@ -12,7 +12,7 @@ from ... import reference
 from ...config import Base, Config
 from ...sim.accumulator import KINDS
 from ...sim.model import Model
-from ...sim.scenario import Move, Scenario
+from ...sim.scenario import Scenario
 from ...sim.simulator import Simulator, sample_failures
 from ...transits.flights import Flights, default_base, scenario_flights, trial_phase
 from ...transits.motion import Motion
@@ -20,6 +20,7 @@ from ...util.saved_arrays import saved_arrays
 from .. import figures
 from ..figures import FlightPaths, setting_label
 from ..folder import SavedRun
+from .sortie_example import SortieExample, example_sortie
 
 #: Trials of a setting searched for the example scenario (see :func:`example_scenario`).
 EXAMPLE_TRIALS = 32
@@ -76,7 +77,8 @@ def example_scenario(model: Model) -> Example:
         params = simulator.points[0].model_dump()
         why = (f"trial 0 of the headline setting ({setting_label(params)}); no setting of this "
                f"run loses a UAV in its trials 0-{EXAMPLE_TRIALS - 1}")
-        return Example(_as_scenario(reference.recover(model.packing, [])), params, 0, why)
+        fresh = Scenario.from_reference(reference.recover(model.packing, []))
+        return Example(fresh, params, 0, why)
     index, role, trial, outcome = chosen
     params = simulator.points[index].model_dump()
     if role == "headline":
@@ -85,7 +87,7 @@ def example_scenario(model: Model) -> Example:
     else:
         why = (f"trial {trial} of the sweep setting {setting_label(params)} (the headline "
                f"setting loses no UAV in its trials 0-{EXAMPLE_TRIALS - 1})")
-    return Example(_as_scenario(outcome), params, trial, why)
+    return Example(Scenario.from_reference(outcome), params, trial, why)
 
 
 def _failed_masks(simulator: Simulator, index: int, seed: int) -> np.ndarray:
@@ -123,22 +125,6 @@ def _most_kinds(packing, masks) -> tuple[int, object]:
     return best if any_failed else (0, None)
 
 
-def _as_scenario(outcome) -> Scenario:
-    moves = [Move(m.uav, m.kind, m.from_level, tuple(m.from_cell), m.to_level, tuple(m.to_cell))
-             for m in outcome.moves]
-    return Scenario(
-        failed=list(outcome.failed),
-        level=list(outcome.level),
-        cell=[None if c is None else tuple(c) for c in outcome.cell],
-        moves=moves,
-        success=bool(outcome.success),
-        coverage=float(outcome.coverage),
-        qoc=float(outcome.qoc),
-        uncovered=list(outcome.uncovered),
-        levels=dict(outcome.levels),
-    )
-
-
 def transits(run: SavedRun, example: Example) -> Transits | None:
     """The example's flights (at the failure phase its Monte-Carlo trial drew) and the
     deployment from the base; None when the run has no transitions (disabled, or one level)."""
@@ -173,22 +159,24 @@ def transits(run: SavedRun, example: Example) -> Transits | None:
 @dataclass(frozen=True)
 class Prepared:
     """What the report of a run of ``config`` takes from the config alone, made before the
-    run's results exist: the model and the example scenario."""
+    run's results exist: the model, the example scenario and (with ``mission:``) the
+    example sortie."""
 
     config: Config
     model: Model
     example: Example
+    sortie: SortieExample | None = None
 
 
 def prepare(config: Config | Model) -> Prepared:
     """The report's config-only parts: ``mcres run`` calls it in a thread while the
     simulation waits on XLA, with the run's own model (one packing for both). The same
-    function of the config as the report's own path (:func:`example_scenario`), so the
-    report's bytes do not change.
+    functions of the config as the report's own path (:func:`example_scenario`,
+    :func:`example_sortie`), so the report's bytes do not change.
 
     The flights (:func:`transits`) are left to the report: their programs, compiled in a
     cold run at the same time as the simulation's, made that run's compile phase 2.7 times
     longer and its peak memory 1.53 GB instead of 1.16 GB (UH, 10,000 trials, shared 2-core
     machine); warm, they are read from the cache folder in about 0.1 s anyway."""
     model = config if isinstance(config, Model) else Model(config)
-    return Prepared(model.config, model, example_scenario(model))
+    return Prepared(model.config, model, example_scenario(model), example_sortie(model))

@@ -1,0 +1,95 @@
+"""The report's example sortie (SPEC 8): one of the run's own sorties, at its first loss of
+full coverage, and the report of a run of sorties that fails nobody at t = 0."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mcres.config import parse_config
+from mcres.engine.failures import build_failure_tables, sampler
+from mcres.engine.mission import run_sorties
+from mcres.outputs import figures
+from mcres.outputs.report.mission import batch_fails_nobody, secondary
+from mcres.outputs.report.sortie_example import SORTIE_TRIALS, example_sortie
+from mcres.sim.model import Model
+
+#: A small area (63 UAVs) whose sorties lose full coverage now and then: with this seed
+#: sortie 2 is the first of 0..31 to lose it, so the example is not simply sortie 0.
+SMALL = """
+area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
+vehicle: {min_loiter_radius: 60, speed: 15}
+transitions: {enabled: false}
+mission: {duration_s: 3600, mtbf_s: 1200}
+run: {trials: 64, seed: 5}
+"""
+
+
+@pytest.fixture(scope="module")
+def small():
+    return Model(parse_config(SMALL))
+
+
+def engine_sorties(model: Model):
+    """Sorties 0..SORTIE_TRIALS-1 of the run, as the Monte Carlo's engine runs them."""
+    config, n = model.config, model.packing.n_leaves
+    fail, params = sampler([config.failures], n)
+    grid = jnp.linspace(0.0, config.mission.duration_s, 5, dtype=jnp.float32)
+    run = jax.jit(run_sorties, static_argnames=("fail", "batch", "random_phase"))
+    return jax.device_get(run(model.tables, build_failure_tables(model.packing), params[0],
+                              jax.random.key(config.run.seed),
+                              jnp.arange(SORTIE_TRIALS, dtype=jnp.int32),
+                              jnp.float32(config.mission.duration_s),
+                              jnp.float32(config.mission.mtbf_s), grid, fail=fail))
+
+
+def test_example_is_the_engines_first_lost_sortie_at_its_loss(small):
+    ex = example_sortie(small)
+    rows = engine_sorties(small)
+    lost = np.asarray(rows.lost)
+    assert lost.any() and not lost.all()  # the search has something to skip or to find
+    assert ex.lost and ex.trial == int(np.argmax(lost)) > 0
+    assert ex.time == float(rows.loss_time[ex.trial])  # the same float32 time
+    # The event's own failures join the earlier ones; the plan before it still covered the
+    # area, the plan after does not.
+    assert sorted(ex.after.failed) == sorted(ex.before.failed + ex.new)
+    assert not set(ex.new) & set(ex.before.failed)
+    assert ex.before.success and not ex.after.success and ex.after.uncovered
+    assert ex.before.moves == [] and 0 < ex.event <= len(ex.after.failed)
+
+
+def test_no_example_without_a_mission(small):
+    plain = Model(parse_config(SMALL.replace("mission: {duration_s: 3600, mtbf_s: 1200}",
+                                             "failures: {model: k_of_n, k: 2}")))
+    assert example_sortie(plain) is None
+
+
+def test_example_sortie_figure_names_the_event(small):
+    ex = example_sortie(small)
+    fig = figures.sortie_panels(small.packing, small.config.vehicle, ex.before, ex.after,
+                                ex.new, ex.time)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == 4
+    assert titles[1].startswith(f"(b) UAV {ex.new[0]} fails at {ex.time / 3600:.2f} h")
+    assert f"{len(ex.after.uncovered)} leaves uncovered" in titles[3]
+    active = sum(1 for lv in ex.before.level if lv)
+    assert titles[0] == f"(a) the plan before: {active} UAVs active"
+
+
+def test_the_plain_figures_go_only_when_no_setting_fails_a_uav():
+    def run(*failed):
+        points = [{"failed_mean": f} for f in failed]
+        return SimpleNamespace(headline=points[0], sweep=points[1:] or None)
+
+    assert batch_fails_nobody(run(0.0))
+    assert batch_fails_nobody(run(0.0, 0.0, 0.0))
+    assert not batch_fails_nobody(run(0.0, 0.0, 2.0))  # one point of a sweep fails some
+    assert not batch_fails_nobody(run(0.5))
+    verdict = "At the headline setting (k = 2), the rules restored full coverage."
+    assert secondary(verdict, run(2.0)).endswith("at the headline setting (k = 2), the rules "
+                                                 "restored full coverage.")
+    assert secondary(verdict, run(0.0)).startswith("No UAV fails at t = 0")
