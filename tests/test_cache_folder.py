@@ -146,6 +146,7 @@ def test_mcres_cache_lists_the_parts_and_clears_only_them(folder, monkeypatch, c
         "xla": 1, "programs": 1, "arrays": 0, "arrivals": 1, "selection": 0,
         "sortie-arrivals": 1}
     assert doc["parts"]["xla"]["bytes"] == 908
+    (folder / "xla" / ".lockfile").touch()  # JAX's lock, left by its last write
     assert main(["cache", "--clear"]) == 0
     assert capsys.readouterr().out == f"deleted 4 entries (3.8 KiB) from {folder}\n"
     assert names(folder) == ["notes.txt", "other/big.bin"]

@@ -171,7 +171,7 @@ def _jax_lock(xla: Path):
     """The lock JAX takes around each read and write of ``xla/`` (with a limit set): held
     while entries go, no JAX process reads one half deleted. Where it is not to be had in
     a few seconds (or JAX never made the folder), the trim goes on without it: JAX takes a
-    vanished entry for a miss."""
+    vanished entry for a miss. Yields whether it is held."""
     import filelock
 
     lock = filelock.FileLock(xla / ".lockfile") if xla.is_dir() else None
@@ -181,7 +181,7 @@ def _jax_lock(xla: Path):
     except (filelock.Timeout, OSError):
         lock = None
     try:
-        yield
+        yield lock is not None
     finally:
         if lock is not None:
             lock.release()
@@ -205,9 +205,15 @@ def clear(folder: Path) -> tuple[int, int]:
     """Delete every entry of the cache ``folder``'s parts (and the parts' folders, once
     empty); anything else in ``folder`` stays. Returns the entries and bytes deleted."""
     found = entries(folder)
-    # Without JAX's lock, which would leave its lock file behind in the emptied folder.
-    for entry in found:
-        _delete(entry)
+    xla = Path(folder) / "xla"
+    with _jax_lock(xla) as held:
+        for entry in found:
+            _delete(entry)
+        if held:
+            # The lock file goes too, so that the emptied folder can: a JAX process that
+            # opens it afterwards makes a new one, and one waiting on this one meanwhile
+            # finds the entries gone, a miss.
+            (xla / ".lockfile").unlink(missing_ok=True)
     for part in PARTS:
         try:
             (Path(folder) / part).rmdir()
