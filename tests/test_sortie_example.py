@@ -1,8 +1,10 @@
-"""The report's example sortie (SPEC 8): one of the run's own sorties, at its first loss of
-full coverage, and the report of a run of sorties that fails nobody at t = 0."""
+"""One of the run's own sorties (SPEC 8): the report's example, at its first loss of full
+coverage; ``mcres scenario --sortie T``, event by event; and the report of a run of sorties
+that fails nobody at t = 0."""
 
 from __future__ import annotations
 
+import json
 from types import SimpleNamespace
 
 import jax
@@ -10,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mcres.cli import main
 from mcres.config import parse_config
 from mcres.engine.failures import build_failure_tables, sampler
 from mcres.engine.mission import run_sorties
@@ -93,3 +96,46 @@ def test_the_plain_figures_go_only_when_no_setting_fails_a_uav():
     assert secondary(verdict, run(2.0)).endswith("at the headline setting (k = 2), the rules "
                                                  "restored full coverage.")
     assert secondary(verdict, run(0.0)).startswith("No UAV fails at t = 0")
+
+
+@pytest.fixture
+def small_file(tmp_path):
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL)
+    return path
+
+
+def test_scenario_sortie_replays_the_monte_carlos_sortie(small, small_file, capsys):
+    rows = engine_sorties(small)
+    for trial in (2, 3):  # one that loses full coverage, one that keeps it
+        assert main(["scenario", str(small_file), "--sortie", str(trial), "--json",
+                     "--no-cache"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        events = doc["events"]
+        assert doc["sortie"] == trial and len(events) == rows.n_events[trial]
+        assert sum(len(e["new_failures"]) for e in events) == rows.n_failures[trial]
+        assert doc["lost"] == bool(rows.lost[trial])
+        assert doc["loss_time"] == float(rows.loss_time[trial])
+        kinds = [m["kind"] for e in events for m in e["moves"]]
+        assert [kinds.count(k) for k in ("promote", "lend", "lender-promote")] == list(
+            rows.moves[trial])
+        assert [e["time"] for e in events] == sorted(e["time"] for e in events)
+        assert doc["final"]["failed"] == sorted(u for e in events for u in e["new_failures"])
+    assert [bool(rows.lost[2]), bool(rows.lost[3])] == [True, False]
+
+
+def test_scenario_sortie_refuses_what_it_would_ignore(small_file, capsys):
+    assert main(["scenario", str(small_file), "--sortie", "1", "--then", "300:4"]) == 2
+    assert capsys.readouterr().err.startswith("mcres: error: --then: adds failures to --fail")
+    with pytest.raises(SystemExit) as stop:  # argparse: one of --fail, --fail-file, --sortie
+        main(["scenario", str(small_file), "--sortie", "1", "--fail", "3"])
+    assert stop.value.code == 2
+    assert "argument --fail: not allowed with argument --sortie" in capsys.readouterr().err
+
+
+def test_scenario_sortie_needs_a_mission(small_file, capsys):
+    small_file.write_text(SMALL.replace("mission: {duration_s: 3600, mtbf_s: 1200}",
+                                        "failures: {model: k_of_n, k: 2}"))
+    assert main(["scenario", str(small_file), "--sortie", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mcres: error: --sortie: needs a config with a mission: block")

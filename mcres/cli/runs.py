@@ -182,6 +182,8 @@ def cmd_scenario(args) -> int:
     from ..sim.scenario import scenario_document
 
     model = Model(config)
+    if args.sortie is not None:
+        return _scenario_sortie(args, model)
     if args.then:
         return _scenario_then(args, model)
     if args.fail_file:
@@ -220,13 +222,51 @@ def _scenario_then(args, model) -> int:
     if args.json:
         print(json.dumps(doc))
         return 0
+    _print_events(doc)
+    return 0
+
+
+def _scenario_sortie(args, model) -> int:
+    """``mcres scenario --sortie T``: trial ``T`` of the run's sorties (SPEC 8), its failures
+    as the Monte Carlo drew them, event by event through the engine; with transit times the
+    movers fly from level 1's phase the Monte Carlo drew for it (or ``--phase``)."""
+    from ..sim.events import events_document, run_events, sortie_batches
+    from ..sim.mission import failure_times
+    from ..transits.flights import trial_phase
+
+    mission, seed, trial = model.config.mission, model.config.run.seed, args.sortie
+    if mission is None:
+        raise ConfigError("--sortie", "needs a config with a mission: block (SPEC 8)")
+    if args.then:
+        raise ConfigError("--then", "adds failures to --fail, not to a sortie (--sortie)")
+    batches = sortie_batches(failure_times(model, [trial])[0])
+    phase = args.phase
+    if phase is None and model.timed:
+        phase = trial_phase(model.motion, seed, trial)
+    doc = events_document(model, batches, run_events(model, batches, phase, flights=True))
+    lost = next((e["time"] for e in doc["events"] if not e["success"]), None)
+    doc = {"sortie": trial, "seed": seed, "duration_s": mission.duration_s,
+           "mtbf_s": mission.mtbf_s, "lost": lost is not None,
+           "loss_time": mission.duration_s if lost is None else lost, **doc}
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"sortie {trial} (seed {seed}) of {mission.duration_s:g} s: "
+          f"{sum(len(ids) for _, ids in batches)} failures in {len(batches)} events; "
+          + (f"full coverage lost at t = {lost:g} s" if lost is not None
+             else "full coverage kept to the end"))
+    _print_events(doc)
+    return 0
+
+
+def _print_events(doc: dict) -> None:
+    """One line per event of an events document (:func:`mcres.sim.events.events_document`)."""
     for event in doc["events"]:
         moved = ", ".join(f"{m['uav']} {m['kind']} to level {m['to_level']}" for m in event["moves"])
         timed = f", recovery {event['recovery_time']:.2f} s" if "recovery_time" in event else ""
         print(f"t = {event['time']:g} s, failed {event['new_failures']}: "
               f"{'success' if event['success'] else 'NOT covered'}, QoC {event['qoc']:.4f}, "
               f"levels {event['levels']}{timed}; moves: {moved or 'none'}")
-    return 0
 
 
 def _report_parts(config, after: threading.Thread) -> Future:
@@ -332,6 +372,9 @@ def add_parsers(sub) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--fail", help="comma-separated UAV ids, e.g. 3,17,42")
     group.add_argument("--fail-file", help="one comma-separated scenario per line")
+    group.add_argument("--sortie", type=_whole(0, 2**31 - 1), metavar="T",
+                       help="trial T of the run's sorties (mission:), event by event, its "
+                            "failures as the Monte Carlo drew them (SPEC 8)")
     p.add_argument("--phase", type=_phase, metavar="PHI",
                    help="level 1's phase at the failures, radians (default: the config's "
                         "transitions.failure_phase, else 0)")

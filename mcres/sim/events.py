@@ -115,6 +115,16 @@ def then_batches(first: list[int], then: list[str], n: int) -> list[tuple[float,
     return batches
 
 
+def sortie_batches(times) -> list[tuple[float, list[int]]]:
+    """One sortie's events from its UAVs' failure times (+inf: survives; as
+    :func:`mcres.sim.mission.failure_times` draws them): equal times are one event."""
+    events: dict[float, list[int]] = {}
+    for u, t in enumerate(np.asarray(times, np.float32).tolist()):
+        if math.isfinite(t):
+            events.setdefault(t, []).append(u)
+    return sorted(events.items())
+
+
 def events_document(model: Model, batches, events: list[Scenario]) -> dict:
     """The JSON of ``mcres scenario --then``: every event's document (its own moves, with
     paths when timed, and the state after it) and the final state."""
@@ -122,7 +132,10 @@ def events_document(model: Model, batches, events: list[Scenario]) -> dict:
     for (time, ids), event in zip(batches, events):
         doc = scenario_document(model, event)
         docs.append({"time": time, "new_failures": sorted(ids), **doc})
-    last = docs[-1]
+    # No event: the fresh fleet is the final state.
+    last = docs[-1] if docs else scenario_document(model, from_state(
+        model, {u: (1, tuple(int(v) for v in ij)) for u, ij in enumerate(model.packing.cells[0])},
+        np.zeros(model.packing.n_leaves, bool)))
     final = {k: last[k] for k in ("failed", "success", "qoc", "coverage", "levels", "uavs",
                                   "uncovered")}
     return {"events": docs, "final": final}

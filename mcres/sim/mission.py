@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -134,6 +135,23 @@ class MissionTotals:
             self.recovery_max = max(self.recovery_max, float(values.max()))
             bins = np.minimum(np.floor(values / RECOVERY_BIN_S).astype(np.int64), RECOVERY_BINS)
             self.recovery_hist += np.bincount(bins, minlength=RECOVERY_BINS + 1)
+
+
+def failure_times(model: Model, trials, seed: int | None = None) -> np.ndarray:
+    """Each UAV's failure time (s; 0 for the t = 0 batch, +inf when it survives) in the
+    sorties ``trials`` (indices) of ``model``'s config, drawn as the Monte Carlo draws them:
+    a host's view of a few sorties (the report's example, ``mcres scenario --sortie``)."""
+    from ..engine.mission import trial_times
+
+    config = model.config
+    seed = config.run.seed if seed is None else seed
+    fail, params = sampler([config.failures], model.packing.n_leaves)
+    program = jax.jit(partial(trial_times, fail=fail))
+    _, times = program(jax.random.key(seed), jnp.asarray(trials, jnp.int32),
+                       build_failure_tables(model.packing), params[0],
+                       duration=jnp.float32(config.mission.duration_s),
+                       mtbf=jnp.float32(config.mission.mtbf_s))
+    return np.asarray(jax.device_get(times))
 
 
 def _flights(model: Model, cache, where=None):

@@ -11,16 +11,14 @@ state is the same with or without transit times, so the example needs no flights
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import partial
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ... import reference
 from ...engine.failures import build_failure_tables, sampler
-from ...engine.mission import trial_times
 from ...reference.mission import sortie
+from ...sim.mission import failure_times
 from ...sim.model import Model
 from ...sim.scenario import Scenario
 from ...util.saved_arrays import saved_arrays
@@ -76,23 +74,13 @@ def example_sortie(model: Model) -> SortieExample | None:
 
 
 def _failure_times(model: Model) -> np.ndarray:
-    """Every UAV's failure time in sorties 0..SORTIE_TRIALS-1 (+inf: it survives), drawn as
-    the Monte Carlo draws them, kept in the cache folder (a new jitted program otherwise)."""
+    """Every UAV's failure time in sorties 0..SORTIE_TRIALS-1, kept in the cache folder (a
+    new jitted program otherwise)."""
     config = model.config
-    n = model.packing.n_leaves
-    fail, params = sampler([config.failures], n)
     ftables = build_failure_tables(model.packing)
-    mission = config.mission
-
-    def draw(*_) -> dict:
-        program = jax.jit(partial(trial_times, fail=fail))
-        _, times = program(jax.random.key(config.run.seed),
-                           jnp.arange(SORTIE_TRIALS, dtype=jnp.int32), ftables, params[0],
-                           duration=jnp.float32(mission.duration_s),
-                           mtbf=jnp.float32(mission.mtbf_s))
-        return {"times": jax.device_get(times)}
-
+    _, params = sampler([config.failures], model.packing.n_leaves)
     arrays = [np.asarray(x) for x in jax.tree.leaves((ftables, params[0]))]
-    return saved_arrays("example_sortie_times", draw, repr(config.failures), n,
-                        config.run.seed, mission.duration_s, mission.mtbf_s, SORTIE_TRIALS,
-                        *arrays)["times"]
+    draw = lambda *_: {"times": failure_times(model, np.arange(SORTIE_TRIALS))}  # noqa: E731
+    return saved_arrays("example_sortie_times", draw, repr(config.failures),
+                        model.packing.n_leaves, config.run.seed, config.mission.duration_s,
+                        config.mission.mtbf_s, SORTIE_TRIALS, *arrays)["times"]
