@@ -139,3 +139,13 @@ def test_scenario_sortie_needs_a_mission(small_file, capsys):
     assert main(["scenario", str(small_file), "--sortie", "0"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("mcres: error: --sortie: needs a config with a mission: block")
+
+
+def test_a_sortie_without_failures_ends_in_the_fresh_fleet(small_file, capsys):
+    small_file.write_text(SMALL.replace("mtbf_s: 1200", "mtbf_s: 1.0e+12"))
+    assert main(["scenario", str(small_file), "--sortie", "0", "--json", "--no-cache"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["events"] == [] and not doc["lost"] and doc["loss_time"] == 3600
+    final = doc["final"]
+    assert final["failed"] == [] and final["success"] and final["qoc"] == 1.0
+    assert final["levels"]["1"] == len(final["uavs"]) == 63
