@@ -373,8 +373,7 @@ def add_parsers(sub) -> None:
     group.add_argument("--fail", help="comma-separated UAV ids, e.g. 3,17,42")
     group.add_argument("--fail-file", help="one comma-separated scenario per line")
     group.add_argument("--sortie", type=_whole(0, 2**31 - 1), metavar="T",
-                       help="trial T of the run's sorties (mission:), event by event, its "
-                            "failures as the Monte Carlo drew them (SPEC 8)")
+                       help="sortie T of the run (mission:), event by event (SPEC 8)")
     p.add_argument("--phase", type=_phase, metavar="PHI",
                    help="level 1's phase at the failures, radians (default: the config's "
                         "transitions.failure_phase, else 0)")
