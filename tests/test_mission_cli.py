@@ -82,7 +82,7 @@ def test_run_of_sorties_writes_the_mission_block_and_figures(tmp_path):
     # Nobody fails at t = 0 here: the plain run's figures would show an untouched fleet.
     assert "fig-deployment" in listed and not set(BATCH_FIGURES) & set(listed)
     assert 'id="table-scenario"' not in html
-    assert html.index("sorties of 1 h") < html.index("No UAV fails at t = 0")
+    assert html.index("sorties of 1 h") < html.index("No trial fails a UAV at t = 0")
 
 
 def test_bench_times_the_sorties_it_says_it_ran(capsys):

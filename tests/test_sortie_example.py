@@ -17,6 +17,7 @@ from mcres.config import parse_config
 from mcres.engine.failures import build_failure_tables, sampler
 from mcres.engine.mission import run_sorties
 from mcres.outputs import figures
+from mcres.outputs.report import sortie_example
 from mcres.outputs.report.mission import batch_fails_nobody, secondary
 from mcres.outputs.report.sortie_example import SORTIE_TRIALS, example_sortie
 from mcres.sim.model import Model
@@ -91,11 +92,12 @@ def test_the_plain_figures_go_only_when_no_setting_fails_a_uav():
     assert batch_fails_nobody(run(0.0))
     assert batch_fails_nobody(run(0.0, 0.0, 0.0))
     assert not batch_fails_nobody(run(0.0, 0.0, 2.0))  # one point of a sweep fails some
+    assert not batch_fails_nobody(run(2.0, 0.0))  # the headline does
     assert not batch_fails_nobody(run(0.5))
     verdict = "At the headline setting (k = 2), the rules restored full coverage."
     assert secondary(verdict, run(2.0)).endswith("at the headline setting (k = 2), the rules "
                                                  "restored full coverage.")
-    assert secondary(verdict, run(0.0)).startswith("No UAV fails at t = 0")
+    assert secondary(verdict, run(0.0)).startswith("No trial fails a UAV at t = 0")
 
 
 @pytest.fixture
@@ -149,3 +151,46 @@ def test_a_sortie_without_failures_ends_in_the_fresh_fleet(small_file, capsys):
     final = doc["final"]
     assert final["failed"] == [] and final["success"] and final["qoc"] == 1.0
     assert final["levels"]["1"] == len(final["uavs"]) == 63
+
+
+def sortie_doc(path, trial: int, capsys) -> dict:
+    assert main(["scenario", str(path), "--sortie", str(trial), "--json", "--no-cache"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_the_example_is_the_event_scenario_sortie_lists(small, small_file, capsys):
+    ex = example_sortie(small)
+    events = sortie_doc(small_file, ex.trial, capsys)["events"]
+    first = next(k for k, e in enumerate(events, start=1) if not e["success"])
+    assert ex.event == first and events[first - 1]["time"] == ex.time
+    assert events[first - 1]["new_failures"] == ex.new
+    assert events[first - 1]["uncovered"] == ex.after.uncovered
+
+
+def test_a_batch_at_t0_is_the_sorties_first_event(small_file, capsys):
+    small_file.write_text(SMALL + "failures: {model: k_of_n, k: 3}\n")
+    model = Model(parse_config(small_file.read_text()))
+    first = sortie_doc(small_file, 0, capsys)["events"][0]
+    assert first["time"] == 0 and len(first["new_failures"]) == 3
+    ex = example_sortie(model)
+    events = sortie_doc(small_file, ex.trial, capsys)["events"]
+    assert events[0]["time"] == 0 and events[ex.event - 1]["time"] == ex.time
+
+
+@pytest.mark.parametrize("mtbf, shown", [(4000, "last"), (1.0e12, None)])
+def test_without_a_loss_the_example_is_sortie_0_at_its_last_event(mtbf, shown, small_file,
+                                                                  capsys):
+    small_file.write_text(SMALL.replace("mtbf_s: 1200", f"mtbf_s: {mtbf}"))
+    ex = example_sortie(Model(parse_config(small_file.read_text())))
+    events = sortie_doc(small_file, 0, capsys)["events"]
+    if shown is None:  # nobody fails in sortie 0: nothing to show
+        assert events == [] and ex is None
+        return
+    assert all(e["success"] for e in events)
+    assert not ex.lost and ex.trial == 0 and ex.event == len(events) > 0
+    assert ex.time == events[-1]["time"] and ex.after.success
+
+
+def test_no_example_sortie_above_the_fleet_limit(small, monkeypatch):
+    monkeypatch.setattr(sortie_example, "SORTIE_MAX_UAVS", small.packing.n_leaves - 1)
+    assert example_sortie(small) is None

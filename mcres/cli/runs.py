@@ -230,6 +230,8 @@ def _scenario_sortie(args, model) -> int:
     """``mcres scenario --sortie T``: trial ``T`` of the run's sorties (SPEC 8), its failures
     as the Monte Carlo drew them, event by event through the engine; with transit times the
     movers fly from level 1's phase the Monte Carlo drew for it (or ``--phase``)."""
+    import numpy as np
+
     from ..sim.events import events_document, run_events, sortie_batches
     from ..sim.mission import failure_times
     from ..transits.flights import trial_phase
@@ -237,6 +239,9 @@ def _scenario_sortie(args, model) -> int:
     mission, seed, trial = model.config.mission, model.config.run.seed, args.sortie
     if mission is None:
         raise ConfigError("--sortie", "needs a config with a mission: block (SPEC 8)")
+    if model.config.comms is not None:
+        raise ConfigError("--sortie", "replays a sortie without radio links: drop comms: (the "
+                                      "run's radio sorties judge what the fleet has heard)")
     if args.then:
         raise ConfigError("--then", "adds failures to --fail, not to a sortie (--sortie)")
     batches = sortie_batches(failure_times(model, [trial])[0])
@@ -245,9 +250,11 @@ def _scenario_sortie(args, model) -> int:
         phase = trial_phase(model.motion, seed, trial)
     doc = events_document(model, batches, run_events(model, batches, phase, flights=True))
     lost = next((e["time"] for e in doc["events"] if not e["success"]), None)
+    # Censored at the sortie's end as the engine keeps it (float32).
+    end = float(np.float32(mission.duration_s))
     doc = {"sortie": trial, "seed": seed, "duration_s": mission.duration_s,
            "mtbf_s": mission.mtbf_s, "lost": lost is not None,
-           "loss_time": mission.duration_s if lost is None else lost, **doc}
+           "loss_time": end if lost is None else lost, **doc}
     if args.json:
         print(json.dumps(doc))
         return 0

@@ -13,6 +13,7 @@ between events.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from .rules import Cell, Fleet, Outcome, lend, outcome, promote
@@ -68,11 +69,16 @@ def run_events(packing, batches) -> list[Event]:
     The first event starts from the fresh fleet (every UAV at level 1 over its leaf); each
     later one from the planned state the one before left.
     """
+    return list(replay(packing, batches))
+
+
+def replay(packing, batches) -> Iterator[Event]:
+    """:func:`run_events` one event at a time, for a reader that stops early."""
     n = len(packing.cells[0])
     level: list[int] = [1] * n
     cell: list[Cell] = [tuple(int(v) for v in ij) for ij in packing.cells[0]]
     known: set[int] = set()
-    events, last = [], None
+    last = None
     for time, ids in batches:
         if last is not None and time < last:
             raise ValueError(f"event at t = {time} s comes before the one at t = {last} s")
@@ -84,9 +90,8 @@ def run_events(packing, batches) -> list[Event]:
         for u in range(n):
             if result.level[u]:
                 level[u], cell[u] = result.level[u], result.cell[u]
-        events.append(Event(float(time), new, result))
+        yield Event(float(time), new, result)
         last = time
-    return events
 
 
 def sortie(packing, lifetimes, duration: float) -> Sortie:

@@ -204,15 +204,16 @@ def trim_after_command() -> None:
 def clear(folder: Path) -> tuple[int, int]:
     """Delete every entry of the cache ``folder``'s parts (and the parts' folders, once
     empty); anything else in ``folder`` stays. Returns the entries and bytes deleted."""
-    found = entries(folder)
     xla = Path(folder) / "xla"
     with _jax_lock(xla) as held:
+        found = entries(folder)
         for entry in found:
             _delete(entry)
         if held:
-            # The lock file goes too, so that the emptied folder can: a JAX process that
-            # opens it afterwards makes a new one, and one waiting on this one meanwhile
-            # finds the entries gone, a miss.
+            # The lock file goes too, so that the emptied folder can. A JAX process already
+            # waiting on it then locks a deleted file while a newcomer locks a new one: two
+            # may write one entry at once. A rare race, taken for a user's explicit clear:
+            # JAX reads an entry it cannot read as a miss (with a warning) and compiles.
             (xla / ".lockfile").unlink(missing_ok=True)
     for part in PARTS:
         try:

@@ -113,14 +113,16 @@ def _sortie_spec(run: SavedRun, ex: SortieExample) -> FigureSpec:
     outcome = ("keeps full coverage" if after.success else
                f"leaves {len(after.uncovered)} of {run.model.packing.n_leaves} leaves "
                f"uncovered")
-    what = "the first that loses it" if ex.lost else "its last"
+    what = "the first to lose it" if ex.lost else "its last"
+    mission = run.config.mission
     return FigureSpec(
         "fig-sortie-example", "Example sortie",
-        f"One sortie of this run, {ex.why}, replayed through the plain reference with the "
-        f"failure times the Monte Carlo drew for it: its event {ex.event} ({what}), at "
-        f"{ex.time:.0f} s ({ex.time / 3600:.2f} h). (a) The plan before the event by level (a UAV "
-        f"still flying counts at its destination), (b) the failing UAV (hatched leaf, its "
-        f"circle dashed) among the UAVs failed before, (c) the event's moves, (d) the plan "
+        f"Sortie {ex.trial} of this run ({ex.why}; {mission.duration_s:g} s, MTBF "
+        f"{mission.mtbf_s:g} s), replayed through the plain reference with the failure times "
+        f"the Monte Carlo drew for it, at its event {ex.event} ({what}), {ex.time:.0f} s "
+        f"({ex.time / 3600:.2f} h) into the sortie. (a) The plan before the event by level (a "
+        f"UAV still flying counts at its destination), (b) the UAVs failing at it (hatched "
+        f"leaf, circle dashed) among those failed before, (c) the event's moves, (d) the plan "
         f"after it, which {outcome} (QoC {after.qoc:.3f}).",
         lambda fig: figures.sortie_panels(run.model.packing, run.config.vehicle, ex.before,
                                           after, ex.new, ex.time, fig=fig))

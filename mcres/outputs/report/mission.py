@@ -36,20 +36,21 @@ def mission_verdict(mission: dict) -> str:
 #: fails nobody leaves them out (:func:`batch_fails_nobody`).
 BATCH_FIGURES = ("fig-scenario", "fig-transitions", "fig-transition-detail", "fig-resilience",
                  "fig-levels", "fig-qoc", "fig-recovery-time", "fig-criticality",
-                 "fig-convergence")
+                 "fig-convergence", "fig-comms-range")
 
 
 def batch_fails_nobody(run) -> bool:
-    """Whether no trial of any setting of the run loses a UAV at ``t = 0``."""
-    return all(p["failed_mean"] == 0 for p in (run.sweep or [run.headline]))
+    """Whether no trial of any setting of the run (the headline and its sweep's points)
+    loses a UAV at ``t = 0``."""
+    return all(p["failed_mean"] == 0 for p in [run.headline, *(run.sweep or [])])
 
 
 def secondary(verdict: str, run=None) -> str:
     """The plain run's sentence, introduced as the batch at ``t = 0``; when that batch fails
     nobody (``run``, :func:`batch_fails_nobody`), a sentence that says so instead."""
     if run is not None and batch_fails_nobody(run):
-        return ("No UAV fails at t = 0 (the config's failures: batch is empty), so the plain "
-                "run's figures are left out; its tables below describe the untouched fleet.")
+        return ("No trial fails a UAV at t = 0, so the plain run's figures are left out; "
+                "its tables below describe the untouched fleet.")
     return ("The failures at t = 0 alone (the plain run, secondary here): "
             + verdict[0].lower() + verdict[1:])
 

@@ -323,7 +323,8 @@ def transitions_table(run: SavedRun, transits: Transits) -> Table:
     slack = sum(max(f.length - f.min_length, 0.0) for f in flights.flights)
     rows = [["speed v, minimum turn radius R, maximum climb γ",
              f"{m.speed:g} m/s, {m.turn_radius:.1f} m, {math.degrees(m.climb):g}°"]]
-    # An example nobody moves in (no failure at t = 0) has no transits to tell of.
+    # An example nobody moves in (no failure at t = 0, or none that needs a move) has no
+    # transits to tell of.
     rows += [] if not flights.flights else [
         ["example: trial, level 1's phase φ0 at the failures",
          f"trial {transits.trial}, φ0 = {_degrees(flights.failure_phase)}"
