@@ -63,6 +63,9 @@ def test_each_sweep_point_is_the_sorties_of_its_own_mtbf(tmp_path):
     html = (out / "report.html").read_text()
     # The sweep's figure leads the report: it is what such a run asks.
     assert html.index('id="fig-mission-sweep"') < html.index('id="fig-survival"')
+    # Nobody fails at t = 0 at any point: no plain figure, the design sweep's neither.
+    assert 'id="fig-sortie-example"' in html
+    assert 'id="fig-design"' not in html and 'id="fig-resilience"' not in html
 
 
 def test_the_console_gives_one_sortie_line_per_sweep_point(tmp_path, capsys):

@@ -120,13 +120,13 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
         lead = sorted((spec for spec in specs if spec.id in order),
                       key=lambda spec: order.index(spec.id))
         specs = lead + [spec for spec in specs if spec not in lead]
-        if batch_fails_nobody(run):
+        if batch_fails_nobody(full):  # every point of a design sweep, not its headline alone
             # Without failures at t = 0 the plain run's figures and the example's moves show
             # a fleet nobody touched: the sorties are the whole result.
             specs = [spec for spec in specs if spec.id not in BATCH_FIGURES]
             back = [table for table in back
                     if table.id not in ("table-scenario", "table-flights")]
-        summary = mission_verdict(mission) + " " + secondary(summary, run)
+        summary = mission_verdict(mission) + " " + secondary(summary, full)
     return run, summary, front, headline, back, specs
 
 

@@ -36,7 +36,7 @@ def mission_verdict(mission: dict) -> str:
 #: fails nobody leaves them out (:func:`batch_fails_nobody`).
 BATCH_FIGURES = ("fig-scenario", "fig-transitions", "fig-transition-detail", "fig-resilience",
                  "fig-levels", "fig-qoc", "fig-recovery-time", "fig-criticality",
-                 "fig-convergence", "fig-comms-range")
+                 "fig-convergence", "fig-comms-range", "fig-design")
 
 
 def batch_fails_nobody(run) -> bool:
