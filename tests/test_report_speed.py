@@ -130,6 +130,17 @@ def test_the_example_is_the_one_all_its_trials_would_choose(small_run_dir):
     assert [m.uav for m in example.scenario.moves] == [m.uav for m in outcomes[example.trial].moves]
 
 
+def test_the_example_comes_from_trials_the_run_ran(uh_config):
+    """A run of fewer trials than the search reads: its example is one of them."""
+    from mcres.outputs.report.example import example_scenario
+    from mcres.sim.model import Model
+
+    full = example_scenario(Model(uh_config.with_run(trials=64)))
+    assert full.trial >= 3  # the first 3 trials of UH's headline would not be searched
+    few = example_scenario(Model(uh_config.with_run(trials=3)))
+    assert few.trial < 3 and "its trials 0-2 " in few.why
+
+
 #: Three of the report's quicker figures: two for part B, one for part A.
 PARTS_FIGURES = ("fig-deployment", "fig-transitions", "fig-effective-coverage")
 

@@ -56,7 +56,8 @@ class Transits:
 
 def example_scenario(model: Model) -> Example:
     """A deterministic, informative scenario: among trials 0..31 of the headline setting (the
-    failures the Monte Carlo drew), the first whose recovery uses the most kinds of move.
+    failures the Monte Carlo drew; as many as the run has, if fewer), the first whose
+    recovery uses the most kinds of move.
 
     When none of those trials loses a UAV (k = 0, p = 0), the sweep settings are tried in
     order. The rules are applied by the plain-Python reference implementation, which the
@@ -65,10 +66,11 @@ def example_scenario(model: Model) -> Example:
     """
     config = model.config
     simulator = Simulator(model)
+    searched = min(EXAMPLE_TRIALS, config.run.trials)
     candidates = [(0, "headline")] + [(k, "sweep") for k in range(1, len(simulator.points))]
     chosen = None
     for index, role in candidates:
-        masks = _failed_masks(simulator, index, config.run.seed)
+        masks = _failed_masks(simulator, index, config.run.seed, searched)
         trial, outcome = _most_kinds(model.packing, masks)
         if outcome is not None:
             chosen = (index, role, trial, outcome)
@@ -76,22 +78,22 @@ def example_scenario(model: Model) -> Example:
     if chosen is None:
         params = simulator.points[0].model_dump()
         why = (f"trial 0 of the headline setting ({setting_label(params)}); no setting of this "
-               f"run loses a UAV in its trials 0-{EXAMPLE_TRIALS - 1}")
+               f"run loses a UAV in its trials 0-{searched - 1}")
         fresh = Scenario.from_reference(reference.recover(model.packing, []))
         return Example(fresh, params, 0, why)
     index, role, trial, outcome = chosen
     params = simulator.points[index].model_dump()
     if role == "headline":
         why = (f"trial {trial} of the headline setting ({setting_label(params)}), the first "
-               f"of its trials 0-{EXAMPLE_TRIALS - 1} whose recovery uses the most kinds of move")
+               f"of its trials 0-{searched - 1} whose recovery uses the most kinds of move")
     else:
         why = (f"trial {trial} of the sweep setting {setting_label(params)} (the headline "
-               f"setting loses no UAV in its trials 0-{EXAMPLE_TRIALS - 1})")
+               f"setting loses no UAV in its trials 0-{searched - 1})")
     return Example(Scenario.from_reference(outcome), params, trial, why)
 
 
-def _failed_masks(simulator: Simulator, index: int, seed: int) -> np.ndarray:
-    """The failed masks of trials 0..EXAMPLE_TRIALS-1 of sweep point ``index``
+def _failed_masks(simulator: Simulator, index: int, seed: int, trials: int) -> np.ndarray:
+    """The failed masks of trials ``0..trials-1`` of sweep point ``index``
     (:func:`sample_failures`), kept in the cache folder (:mod:`mcres.util.saved_arrays`):
     ``sample_failures`` jits a new program at every call, traced again in every process.
     Keyed by the point's failure model, the fleet size and every array the draw reads."""
@@ -99,10 +101,10 @@ def _failed_masks(simulator: Simulator, index: int, seed: int) -> np.ndarray:
               jax.tree.leaves((simulator.ftables, simulator.params[index]))]
 
     def draw(*_) -> dict:
-        return {"masks": sample_failures(simulator, range(EXAMPLE_TRIALS), seed, index=index)}
+        return {"masks": sample_failures(simulator, range(trials), seed, index=index)}
 
     return saved_arrays("example_failures", draw, repr(simulator.points[index]),
-                        simulator.model.packing.n_leaves, seed, EXAMPLE_TRIALS, *arrays)["masks"]
+                        simulator.model.packing.n_leaves, seed, trials, *arrays)["masks"]
 
 
 def _most_kinds(packing, masks) -> tuple[int, object]:
