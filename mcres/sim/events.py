@@ -41,7 +41,7 @@ def run_events(model: Model, batches, phase: float | None = None,
         raise ConfigError("comms", "events over time with comms: are not supported yet "
                                    "(SPEC 9 is simulated for a batch at t = 0)")
     n = model.packing.n_leaves
-    where = {u: (1, tuple(int(v) for v in ij)) for u, ij in enumerate(model.packing.cells[0])}
+    where = _fresh(model)
     known = np.zeros(n, dtype=bool)
     timed = flights and model.timed
     if phase is None:
@@ -61,6 +61,11 @@ def run_events(model: Model, batches, phase: float | None = None,
         where = after
         out.append(event)
     return out
+
+
+def _fresh(model: Model) -> dict:
+    """The fresh fleet as a planned state: every UAV at level 1 over its leaf."""
+    return {u: (1, tuple(int(v) for v in ij)) for u, ij in enumerate(model.packing.cells[0])}
 
 
 def _fly_event(model: Model, movers: list, refs: dict, arrived: dict, time: float):
@@ -133,9 +138,8 @@ def events_document(model: Model, batches, events: list[Scenario]) -> dict:
         doc = scenario_document(model, event)
         docs.append({"time": time, "new_failures": sorted(ids), **doc})
     # No event: the fresh fleet is the final state.
-    last = docs[-1] if docs else scenario_document(model, from_state(
-        model, {u: (1, tuple(int(v) for v in ij)) for u, ij in enumerate(model.packing.cells[0])},
-        np.zeros(model.packing.n_leaves, bool)))
+    last = docs[-1] if docs else scenario_document(
+        model, from_state(model, _fresh(model), np.zeros(model.packing.n_leaves, bool)))
     final = {k: last[k] for k in ("failed", "success", "qoc", "coverage", "levels", "uavs",
                                   "uncovered")}
     return {"events": docs, "final": final}

@@ -83,22 +83,11 @@ def scenario_panels(packing: Packing, vehicle: Vehicle, scenario: Scenario,
     """One failure scenario in four panels (Fig. 4a-d): the initial fleet, the failed UAVs,
     the moves with their new loiter circles, and the final layout by level."""
     fig = _figure(10.0, 9.6, fig)
-    axes = fig.subplots(2, 2, sharex=True, sharey=True)
-    (a, b), (c, d) = axes
+    (a, b), (c, d) = _four_maps(fig, packing, vehicle, [scenario])
     r_min = vehicle.min_loiter_radius
     leaf_corners = _cell_corners(packing, 1, packing.cells[0])
     failed = np.zeros(packing.n_leaves, bool)
     failed[scenario.failed] = True
-    # Every panel frames all circles of the scenario, so the four maps line up.
-    reach = [(packing.centers(1), r_min)]
-    for u, level in enumerate(scenario.level):
-        if level > 1:
-            reach.append((_cell_centre(packing, level, scenario.cell[u])[None],
-                          loiter_radius(vehicle, level)))
-    for ax in axes.flat:
-        _draw_area(ax, packing.area)
-        _frame_map(ax, packing, reach)
-        ax.label_outer()
 
     # (a) everyone at level 1 over its leaf.
     _add_squares(a, leaf_corners, facecolor="none", edgecolor="0.55", lw=0.4,
@@ -125,17 +114,8 @@ def sortie_panels(packing: Packing, vehicle: Vehicle, before: Scenario, after: S
     ``new`` that fail at ``time_s`` (s) among those failed before, the event's moves, and
     the plan ``after`` it (its moves: the event's)."""
     fig = _figure(10.0, 9.6, fig)
-    axes = fig.subplots(2, 2, sharex=True, sharey=True)
-    (a, b), (c, d) = axes
+    (a, b), (c, d) = _four_maps(fig, packing, vehicle, [before, after])
     leaf_corners = _cell_corners(packing, 1, packing.cells[0])
-    reach = [(packing.centers(1), vehicle.min_loiter_radius)]
-    for s in (before, after):
-        reach += [(_cell_centre(packing, lv, s.cell[u])[None], loiter_radius(vehicle, lv))
-                  for u, lv in enumerate(s.level) if lv > 1]
-    for ax in axes.flat:
-        _draw_area(ax, packing.area)
-        _frame_map(ax, packing, reach)
-        ax.label_outer()
     hours = f"{time_s / 3600:.2f} h"
     active = sum(1 for lv in before.level if lv)
     _final_panel(a, packing, vehicle, before, leaf_corners,
@@ -177,6 +157,21 @@ def sortie_panels(packing: Packing, vehicle: Vehicle, before: Scenario, after: S
                 for k in KINDS if tally[k]]
     fig.legend(handles=handles, loc="outside lower center", ncols=4, frameon=False, fontsize=8)
     return fig
+
+
+def _four_maps(fig: FigureBase, packing: Packing, vehicle: Vehicle, scenarios: list):
+    """A 2 x 2 grid of maps of the area, each framing every loiter circle of ``scenarios``
+    (the leaves' and those above level 1), so that the four maps line up."""
+    axes = fig.subplots(2, 2, sharex=True, sharey=True)
+    reach = [(packing.centers(1), vehicle.min_loiter_radius)]
+    for s in scenarios:
+        reach += [(_cell_centre(packing, lv, s.cell[u])[None], loiter_radius(vehicle, lv))
+                  for u, lv in enumerate(s.level) if lv > 1]
+    for ax in axes.flat:
+        _draw_area(ax, packing.area)
+        _frame_map(ax, packing, reach)
+        ax.label_outer()
+    return axes
 
 
 def _failure_picture(ax, leaf_corners: np.ndarray, failed: np.ndarray, alpha: float) -> None:

@@ -317,26 +317,29 @@ def transitions_table(run: SavedRun, transits: Transits) -> Table:
     """SPEC 6 in numbers: the example's transits and the deployment from the base."""
     m, flights = transits.motion, transits.example
     config = run.config
-    by_level = {}
-    for f in flights.flights:
-        by_level[f.level] = by_level.get(f.level, 0) + 1
-    slack = sum(max(f.length - f.min_length, 0.0) for f in flights.flights)
     rows = [["speed v, minimum turn radius R, maximum climb γ",
              f"{m.speed:g} m/s, {m.turn_radius:.1f} m, {math.degrees(m.climb):g}°"]]
     # An example nobody moves in (no failure at t = 0, or none that needs a move) has no
     # transits to tell of.
-    rows += [] if not flights.flights else [
-        ["example: trial, level 1's phase φ0 at the failures",
-         f"trial {transits.trial}, φ0 = {_degrees(flights.failure_phase)}"
-         + (" (drawn by the Monte Carlo)" if config.transitions.failure_phase is None else "")],
-        ["example: movers by destination level",
-         ", ".join(f"level {lv}: {c}" for lv, c in sorted(by_level.items()))],
-        ["example: phase reference ψ_l chosen",
-         ", ".join(f"level {lv}: {_degrees(psi)}" for lv, psi in sorted(flights.phases.items()))],
-        ["example: recovery time (latest arrival)", f"{flights.recovery_time:.2f} s"],
-        ["example: distance flown (sum of v T)", f"{flights.distance:,.1f} m"],
-        ["example: slack flown off (sum of v T - D)", f"{slack:,.1f} m"],
-    ]
+    if flights.flights:
+        by_level = {}
+        for f in flights.flights:
+            by_level[f.level] = by_level.get(f.level, 0) + 1
+        slack = sum(max(f.length - f.min_length, 0.0) for f in flights.flights)
+        phases = sorted(flights.phases.items())
+        rows += [
+            ["example: trial, level 1's phase φ0 at the failures",
+             f"trial {transits.trial}, φ0 = {_degrees(flights.failure_phase)}"
+             + (" (drawn by the Monte Carlo)" if config.transitions.failure_phase is None
+                else "")],
+            ["example: movers by destination level",
+             ", ".join(f"level {lv}: {c}" for lv, c in sorted(by_level.items()))],
+            ["example: phase reference ψ_l chosen",
+             ", ".join(f"level {lv}: {_degrees(psi)}" for lv, psi in phases)],
+            ["example: recovery time (latest arrival)", f"{flights.recovery_time:.2f} s"],
+            ["example: distance flown (sum of v T)", f"{flights.distance:,.1f} m"],
+            ["example: slack flown off (sum of v T - D)", f"{slack:,.1f} m"],
+        ]
     b = transits.base
     rows.append(["deployment: base pose (ground level)",
                  f"({b.x:g}, {b.y:g}) m, heading {_degrees(b.heading)}"
