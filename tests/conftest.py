@@ -16,13 +16,17 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 GRID = 72  # a coarse phase grid keeps the arrival tables quick to build
 
-#: Timed sorties on a small area, a coarse phase grid: the class tables take seconds.
-TIMED = """
+#: Sorties on a small area (63 UAVs), transits instantaneous: quick to compile and to run.
+SORTIES = """
 area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
 vehicle: {min_loiter_radius: 60, speed: 15}
-transitions: {enabled: true, phase_grid: 12}
+transitions: {enabled: false}
 mission: {duration_s: 3600, mtbf_s: 1200}
 """
+
+#: The same sorties timed, on a coarse phase grid: the class tables take seconds.
+TIMED = SORTIES.replace("transitions: {enabled: false}",
+                        "transitions: {enabled: true, phase_grid: 12}")
 
 
 def coarse(config, **transitions):

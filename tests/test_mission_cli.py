@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import SORTIES
 
 from mcres.cli import main
 from mcres.config import ConfigError, parse_config
@@ -23,13 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 UH = ROOT / "configs" / "uh.yaml"
 SORTIE = ROOT / "configs" / "uh_sortie.yaml"
 
-SMALL = """
-area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
-vehicle: {min_loiter_radius: 60, speed: 15}
-transitions: {enabled: false}
-mission: {duration_s: 3600, mtbf_s: 1200}
-run: {trials: 64}
-"""
+SMALL = SORTIES + "run: {trials: 64}\n"
 
 
 def weights(model):

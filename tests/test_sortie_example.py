@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import SORTIES
 
 from mcres.cli import main
 from mcres.config import parse_config
@@ -22,15 +23,9 @@ from mcres.outputs.report.mission import batch_fails_nobody, secondary
 from mcres.outputs.report.sortie_example import SORTIE_TRIALS, example_sortie
 from mcres.sim.model import Model
 
-#: A small area (63 UAVs) whose sorties lose full coverage now and then: with this seed
-#: sortie 2 is the first of 0..31 to lose it, so the example is not simply sortie 0.
-SMALL = """
-area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
-vehicle: {min_loiter_radius: 60, speed: 15}
-transitions: {enabled: false}
-mission: {duration_s: 3600, mtbf_s: 1200}
-run: {trials: 64, seed: 5}
-"""
+#: conftest's small sorties, which lose full coverage now and then: with this seed sortie 2
+#: is the first of 0..7 to lose it, so the example is not simply sortie 0.
+SMALL = SORTIES + "run: {trials: 64, seed: 5}\n"
 
 
 @pytest.fixture(scope="module")

@@ -7,19 +7,14 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import SORTIES
 
 from mcres.cli import main
 from mcres.config import parse_config
 from mcres.sim.mission import mission_summary, run_mission
 from mcres.sim.model import Model
 
-BASE = """
-area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}
-vehicle: {min_loiter_radius: 60, speed: 15}
-transitions: {enabled: false}
-mission: {duration_s: 3600, mtbf_s: 1200}
-run: {trials: 48, seed: 3}
-"""
+BASE = SORTIES + "run: {trials: 48, seed: 3}\n"
 SWEEP = BASE + "sweep: {param: mission.mtbf_s, values: [600, 2400, 1200]}\n"
 
 
