@@ -84,3 +84,31 @@ def test_mission_runs_over_radio_links(uh_config):
     assert far.failures == plain.failures and block["movers"] > 0
     assert far.coverage_s <= plain.coverage_s
     assert 0 <= block["undetected_share"] <= 1 and 0 <= block["unreached_share"] <= 1
+
+
+def test_the_news_reaches_exactly_the_movers_a_flood_reaches():
+    """`_reach` stops once every mover is reached; a mover's answer is still the flood's
+    (breadth first over links between alive UAVs, here in plain Python), on chains where
+    the news needs many hops, movers cut off by failed relays, and no mover at all."""
+    from mcres.engine.comms_sorties import _links, _reach
+
+    rng = np.random.default_rng(9)
+    for _ in range(40):
+        n = int(rng.integers(5, 40))
+        xyz = np.zeros((n, 3), np.float32)
+        xyz[:, 0] = np.sort(rng.uniform(0, 10 * n, n))  # a strip: long chains of relays
+        xyz[:, 1] = rng.uniform(0, 20, n)
+        alive = rng.random(n) > 0.2
+        detector = alive & (rng.random(n) < 0.1)
+        target = alive & (rng.random(n) < rng.choice([0.0, 0.1, 0.5]))
+        link = np.asarray(_links(jnp.asarray(xyz), jnp.float32(25.0)))
+        want, frontier = detector.copy(), list(np.flatnonzero(detector))
+        while frontier:
+            u = frontier.pop()
+            for v in np.flatnonzero(link[u] & alive & ~want):
+                want[v] = True
+                frontier.append(v)
+        got = np.asarray(_reach(jnp.asarray(link), jnp.asarray(alive), jnp.asarray(detector),
+                                jnp.asarray(target)))
+        assert (got[target] == want[target]).all()
+        assert (got <= want).all()  # never reaches one the flood does not

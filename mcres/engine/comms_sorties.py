@@ -37,7 +37,6 @@ import numpy as np
 from jax.sharding import Mesh
 
 from ..geometry.levels import altitude
-from .comms import UNREACHED
 from .mission import batch_step, split_trials, trial_times
 from .rules import _finish, _start
 from .state import advance_batch, remove_failed
@@ -78,26 +77,37 @@ def node_positions(geometry: tuple, seat: jax.Array) -> jax.Array:
 
 
 def _links(xyz: jax.Array, range_m) -> jax.Array:
-    d = xyz[:, None, :] - xyz[None, :, :]
-    near = (d * d).sum(axis=-1) <= range_m * range_m
+    """(n, n) whether two planned circle centres are within ``range_m`` of each other.
+
+    A coordinate at a time: summed over a trailing axis of 3, XLA:CPU reduces the (n, n, 3)
+    differences one pair at a time (124 against 17 us a sortie's step for UH); the sum is
+    the same, x + y first, then z."""
+    x, y, z = (xyz[:, k] for k in range(3))
+    d2 = [(c[:, None] - c[None, :]) ** 2 for c in (x, y, z)]
+    near = d2[0] + d2[1] + d2[2] <= range_m * range_m
     return near & ~jnp.eye(xyz.shape[0], dtype=bool)
 
 
-def _hops(link: jax.Array, alive: jax.Array, detector: jax.Array) -> jax.Array:
-    big = jnp.int32(UNREACHED)
+def _reach(link: jax.Array, alive: jax.Array, detector: jax.Array,
+           target: jax.Array) -> jax.Array:
+    """Which UAVs the news reaches from the ``detector``s over links between alive UAVs.
+
+    Only whether a mover (``target``) is reached matters, not in how many hops: the
+    frontier stops growing once every target is reached, most often one hop out, where a
+    flood of the whole component takes as many expansions as its diameter."""
     usable = link & alive[None, :]
 
     def expand(carry):
-        hops, _, steps = carry
-        near = jnp.where(usable, hops[None, :], big).min(axis=1)
-        new = jnp.where(alive, jnp.minimum(hops, jnp.minimum(near, big - 1) + 1), big)
-        new = jnp.where(new >= big, big, new)
-        return new, (new != hops).any(), steps + 1
+        reach, _ = carry
+        more = reach | (alive & (usable & reach[None, :]).any(axis=1))
+        return more, (more != reach).any()
 
-    start = jnp.where(detector, 0, big)
-    hops, _, _ = jax.lax.while_loop(lambda c: c[1] & (c[2] < alive.shape[0]), expand,
-                                    (start, jnp.bool_(True), jnp.int32(0)))
-    return hops
+    def going(carry):
+        reach, changed = carry
+        return changed & (target & ~reach).any()
+
+    reach, _ = jax.lax.while_loop(going, expand, (detector, jnp.bool_(True)))
+    return reach
 
 
 def _hold_back(old: jax.Array, new: jax.Array, mover: jax.Array, held: jax.Array) -> jax.Array:
@@ -109,7 +119,8 @@ def _hold_back(old: jax.Array, new: jax.Array, mover: jax.Array, held: jax.Array
         more = held | (mover & taken)
         return more, (more != held).any()
 
-    held, _ = jax.lax.while_loop(lambda c: c[1], grow, (held, jnp.bool_(True)))
+    # Nobody unreached (nearly every step): no pass at all over the (n, n) seats.
+    held, _ = jax.lax.while_loop(lambda c: c[1], grow, (held, held.any()))
     return held
 
 
@@ -206,12 +217,12 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
         link = _links(node_positions(geometry, seat), range_m)
         detected = now_detected & (link & alive[None, :]).any(axis=1)
         detector = alive & (link & detected[None, :]).any(axis=1)
-        return seat, detected, _hops(link, alive, detector)
+        return seat, link, detected, detector
 
-    def settle(old, grids, new_grids, known, hops, ran):
+    def settle(old, grids, new_grids, known, link, alive, detector, ran):
         new = seats(new_grids, n)
         mover = ran & ~known & (new != old)
-        unreached = mover & (hops >= UNREACHED)
+        unreached = mover & ~_reach(link, alive, detector, mover)
         final = jnp.where(_hold_back(old, new, mover, unreached), old, new)
         kept = [jnp.where(ran, g, h) for g, h in zip(_rebuild(tables, final), grids)]
         return kept, mover.sum(dtype=i32), unreached.sum(dtype=i32)
@@ -226,11 +237,12 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
         happened = c.happened | (times <= now[:, None])
         now_detected = ~c.seen & (det == now[:, None]) & go[:, None]
         seen = c.seen | now_detected
-        seat, detected, hops = jax.vmap(detect)(c.grids, ~happened, now_detected)
+        seat, link, detected, detector = jax.vmap(detect)(c.grids, ~happened, now_detected)
         known = c.known | detected
         ran = detected.any(axis=1)
         new_grids, out = advance_batch(tables, c.grids, known)
-        grids, movers, unreached = jax.vmap(settle)(seat, c.grids, new_grids, known, hops, ran)
+        grids, movers, unreached = jax.vmap(settle)(seat, c.grids, new_grids, known, link,
+                                                    ~happened, detector, ran)
         truth = jax.vmap(judge)(grids, happened)
         settled = jax.vmap(judge)(grids, seen)
         event = now_detected.any(axis=1)
@@ -265,10 +277,15 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
         n_undetected=end.undetected, n_movers=end.movers, n_unreached=end.unreached)
 
 
+#: Sorties per event loop over radio links: each step holds a batch's (n, n) link masks and
+#: distances, which outgrow the caches at 128 or 256 sorties of UH (CHANGELOG).
+RADIO_BATCH = 64
+
+
 @partial(jax.jit, static_argnames=("fail", "batch"))
 def run_heard_sorties(tables: Tables, geometry: tuple, range_m, delay, ftables, params: dict,
                       key: jax.Array, index: jax.Array, duration, mtbf, grid: jax.Array, *,
-                      fail, batch: int = 256) -> HeardSortie:
+                      fail, batch: int = RADIO_BATCH) -> HeardSortie:
     """:func:`mcres.engine.mission.run_sorties` over radio links: the same trials (the same
     lifetimes and ``t = 0`` batch), in batches of ``batch`` trials."""
     _, times = trial_times(key, index, ftables, params, fail, duration, mtbf)
