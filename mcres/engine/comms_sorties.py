@@ -196,6 +196,53 @@ def _fresh(tables: Tables, size: int, grid: jax.Array, duration) -> _Carry:
         moves=jnp.zeros((size, 3), i32), undetected=count, movers=count, unreached=count)
 
 
+def _detect(geometry: tuple, range_m, n: int, grids: list, alive, now_detected):
+    """One trial at a time point: the seats, the links, the failures detected now (those an
+    alive UAV is linked to) and their detectors."""
+    seat = seats(grids, n)
+    link = _links(node_positions(geometry, seat), range_m)
+    detected = now_detected & (link & alive[None, :]).any(axis=1)
+    detector = alive & (link & detected[None, :]).any(axis=1)
+    return seat, link, detected, detector
+
+
+def _settle(tables: Tables, old, grids, new_grids, known, link, alive, detector, ran):
+    """One trial after the rules: the grids with every unreached mover (and any held back
+    behind one) where it was; the movers and the unreached among them."""
+    new = seats(new_grids, tables.n)
+    mover = ran & ~known & (new != old)
+    unreached = mover & ~_reach(link, alive, detector, mover)
+    final = jnp.where(_hold_back(old, new, mover, unreached), old, new)
+    kept = [jnp.where(ran, g, h) for g, h in zip(_rebuild(tables, final), grids)]
+    return kept, mover.sum(dtype=jnp.int32), unreached.sum(dtype=jnp.int32)
+
+
+def _judge(tables: Tables, grids: list, gone):
+    """One trial's outcome with the UAVs ``gone`` taken out of its grids."""
+    return _finish(tables, gone, remove_failed(tables, grids, gone), jnp.zeros(3, jnp.int32))
+
+
+def _passing(tables: Tables, grid, c: _Carry, now, truth) -> dict:
+    """The fields a time point at ``now`` sets from the truth after it (a batch): the
+    interval since the last point integrated, the grid times from ``now`` on sampled."""
+    total = tables.total_weight
+    top = total * 2 ** (tables.levels - 1)
+    span = (now - c.t).astype(jnp.float32)
+    later = grid[None, :] >= now[:, None]
+    return dict(
+        t=now, cov=truth.covered_weight, qual=truth.quality_weight,
+        cov_s=c.cov_s + (total - c.cov).astype(jnp.float32) * span,
+        qual_s=c.qual_s + (top - c.qual).astype(jnp.float32) * span,
+        cov_at=jnp.where(later, truth.covered_weight[:, None], c.cov_at),
+        qual_at=jnp.where(later, truth.quality_weight[:, None], c.qual_at))
+
+
+def _pick(go, new: _Carry, c: _Carry) -> _Carry:
+    """``new`` for the trials that ``go``, ``c`` for the rest."""
+    return jax.tree.map(
+        lambda a, b: jnp.where(go.reshape(go.shape + (1,) * (a.ndim - 1)), a, b), new, c)
+
+
 def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Array,
                   duration, grid: jax.Array) -> HeardSortie:
     """A batch of sorties whose UAVs fail at ``times`` (B, n) (+inf: never), their failures
@@ -208,61 +255,57 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
     times = jnp.where(times <= duration, times, inf)
     det = jnp.where(times + delay <= duration, times + delay, inf)
 
+    judge = partial(_judge, tables)
+
     def pending(c: _Carry) -> jax.Array:
         return (jnp.where(c.happened, inf, times) < inf).any(axis=1) | \
             (jnp.where(c.seen, inf, det) < inf).any(axis=1)
 
-    def detect(grids, alive, now_detected):
-        seat = seats(grids, n)
-        link = _links(node_positions(geometry, seat), range_m)
-        detected = now_detected & (link & alive[None, :]).any(axis=1)
-        detector = alive & (link & detected[None, :]).any(axis=1)
-        return seat, link, detected, detector
+    def failing(c: _Carry):
+        """Trials whose next time point is a failure before any detection, and its time."""
+        now = jnp.where(c.happened, inf, times).min(axis=1)
+        return now < jnp.where(c.seen, inf, det).min(axis=1), now
 
-    def settle(old, grids, new_grids, known, link, alive, detector, ran):
-        new = seats(new_grids, n)
-        mover = ran & ~known & (new != old)
-        unreached = mover & ~_reach(link, alive, detector, mover)
-        final = jnp.where(_hold_back(old, new, mover, unreached), old, new)
-        kept = [jnp.where(ran, g, h) for g, h in zip(_rebuild(tables, final), grids)]
-        return kept, mover.sum(dtype=i32), unreached.sum(dtype=i32)
-
-    def judge(grids, gone):
-        return _finish(tables, gone, remove_failed(tables, grids, gone), jnp.zeros(3, i32))
+    def failure(c: _Carry) -> _Carry:
+        """A time point without a detection: the failure is a hole in truth, no rule runs
+        (what :func:`step` does there, without its links, rules and settling)."""
+        go, now = failing(c)
+        happened = c.happened | (times <= now[:, None])
+        truth = jax.vmap(judge)(c.grids, happened)
+        return _pick(go, c._replace(happened=happened, steps=c.steps + 1,
+                                    **_passing(tables, grid, c, now, truth)), c)
 
     def step(c: _Carry) -> _Carry:
+        # Half of a sortie's time points are failures whose detection comes later: the batch
+        # passes them first, by themselves, so that each step builds the links for a
+        # detection in most of its sorties, not in half of them.
+        c = jax.lax.while_loop(lambda c: failing(c)[0].any(), failure, c)
         go = pending(c)
         now = jnp.minimum(jnp.where(c.happened, inf, times).min(axis=1),
                           jnp.where(c.seen, inf, det).min(axis=1))
         happened = c.happened | (times <= now[:, None])
         now_detected = ~c.seen & (det == now[:, None]) & go[:, None]
         seen = c.seen | now_detected
-        seat, link, detected, detector = jax.vmap(detect)(c.grids, ~happened, now_detected)
+        seat, link, detected, detector = jax.vmap(partial(_detect, geometry, range_m, n))(
+            c.grids, ~happened, now_detected)
         known = c.known | detected
         ran = detected.any(axis=1)
         new_grids, out = advance_batch(tables, c.grids, known)
-        grids, movers, unreached = jax.vmap(settle)(seat, c.grids, new_grids, known, link,
-                                                    ~happened, detector, ran)
+        grids, movers, unreached = jax.vmap(partial(_settle, tables))(
+            seat, c.grids, new_grids, known, link, ~happened, detector, ran)
         truth = jax.vmap(judge)(grids, happened)
         settled = jax.vmap(judge)(grids, seen)
         event = now_detected.any(axis=1)
         lost_now = event & ~settled.success
-        span = (now - c.t).astype(f32)
-        later = grid[None, :] >= now[:, None]
         new = _Carry(
-            grids=grids, happened=happened, seen=seen, known=known, t=now,
-            cov=truth.covered_weight, qual=truth.quality_weight,
-            cov_s=c.cov_s + (total - c.cov).astype(f32) * span,
-            qual_s=c.qual_s + (top - c.qual).astype(f32) * span,
+            grids=grids, happened=happened, seen=seen, known=known,
             lost=c.lost | lost_now, loss_time=jnp.where(lost_now & ~c.lost, now, c.loss_time),
-            cov_at=jnp.where(later, truth.covered_weight[:, None], c.cov_at),
-            qual_at=jnp.where(later, truth.quality_weight[:, None], c.qual_at),
             steps=c.steps + 1, events=c.events + event,
             moves=c.moves + jnp.where(ran[:, None], out.moves, 0),
             undetected=c.undetected + (now_detected & ~detected).sum(axis=1, dtype=i32),
-            movers=c.movers + movers, unreached=c.unreached + unreached)
-        pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        return jax.tree.map(pick, new, c)
+            movers=c.movers + movers, unreached=c.unreached + unreached,
+            **_passing(tables, grid, c, now, truth))
+        return _pick(go, new, c)
 
     start = _fresh(tables, size, grid, duration)
     # At most two time points per UAV (its failure, its detection): the loop's fixed bound.
