@@ -112,3 +112,35 @@ def test_the_news_reaches_exactly_the_movers_a_flood_reaches():
                                 jnp.asarray(target)))
         assert (got[target] == want[target]).all()
         assert (got <= want).all()  # never reaches one the flood does not
+
+
+def test_the_report_of_radio_sorties_says_what_the_radio_missed(tmp_path):
+    """A run of sorties over radio links whose batch at t = 0 fails nobody: the sortie's
+    sentence and table give the undetected and unreached shares of `mission.comms` and the
+    paper's range bound; the t = 0 radio table (an untouched fleet) is left out."""
+    import json
+    import re
+
+    from conftest import SORTIES
+
+    from mcres.cli import main
+
+    config = tmp_path / "radio.yaml"
+    config.write_text(SORTIES + "run: {trials: 16}\n"
+                      "comms: {range_m: 70, heartbeat_s: 1, timeout_beats: 3}\n")
+    out = tmp_path / "out"
+    assert main(["run", str(config), "--out", str(out), "--quiet"]) == 0
+    radio = json.loads((out / "summary.json").read_text())["mission"]["comms"]
+    assert radio["undetected"] > 0  # at 70 m the thinning fleet leaves UAVs unlinked
+    html = (out / "report.html").read_text()
+    assert 'id="table-mission"' in html and 'id="table-comms"' not in html
+    share = f"{100 * radio['undetected_share']:.1f} % of them went undetected"
+    assert "learnt over radio links of 70 m" in html and share in html
+    rows = dict(re.findall(r"<td>(failures undetected \(share\)|movers unreached \(share\))"
+                           r"</td>\s*<td[^>]*>([0-9.]+)</td>", html))
+    assert float(rows["failures undetected (share)"]) == pytest.approx(
+        radio["undetected_share"], abs=5e-5)
+    assert float(rows["movers unreached (share)"]) == pytest.approx(
+        radio["unreached_share"], abs=5e-5)
+    assert "The radio range 70 m does NOT meet" in html
+    assert "(transitions: enabled: false)" not in html  # instantaneous over the radio anyway

@@ -115,7 +115,7 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
             mission_verdict,
             secondary,
         )
-        front.insert(0, mission_table(mission))
+        front.insert(0, mission_table(mission, comms))
         order = ("fig-mission-sweep", "fig-survival", "fig-coverage-time", "fig-sortie-example")
         lead = sorted((spec for spec in specs if spec.id in order),
                       key=lambda spec: order.index(spec.id))
@@ -126,7 +126,9 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
             specs = [spec for spec in specs if spec.id not in BATCH_FIGURES]
             back = [table for table in back
                     if table.id not in ("table-scenario", "table-flights")]
-        summary = mission_verdict(mission) + " " + secondary(summary, full)
+            # The radio's t = 0 table too: the sortie's table says what the radio missed.
+            front = [table for table in front if table.id != "table-comms"]
+        summary = mission_verdict(mission, comms) + " " + secondary(summary, full)
     return run, summary, front, headline, back, specs
 
 

@@ -4,6 +4,7 @@ question, so its numbers lead -- a sentence and a table from the ``mission`` blo
 
 from __future__ import annotations
 
+from .radio import bound_statement
 from .tables import Table, _f, _interval
 
 
@@ -11,8 +12,9 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.2f} h"
 
 
-def mission_verdict(mission: dict) -> str:
-    """The sortie's headline in a sentence."""
+def mission_verdict(mission: dict, comms: dict | None = None) -> str:
+    """The sortie's headline in a sentence; with ``comms`` (the summary's block: the range
+    and the paper's bound), what the radio missed in another."""
     loss = mission["loss_time"]
     hours = mission["duration_s"] / 3600
     survived = 1 - loss["lost_fraction"]
@@ -29,6 +31,13 @@ def mission_verdict(mission: dict) -> str:
                  f"at the median event and within {rec['p95']:.2f} s at 95 % of events.")
     else:
         text += " (transits instantaneous: a mover covers its new cell at once)."
+    radio = mission.get("comms")
+    if radio and comms:
+        meets = "meets" if comms["meets_paper_bound"] else "does not meet"
+        text += (f" Failures were learnt over radio links of {comms['range_m']:g} m ({meets} "
+                 f"the paper's bound sqrt(2) r_L = {comms['paper_bound_m']:.1f} m): "
+                 f"{100 * radio['undetected_share']:.1f} % of them went undetected and "
+                 f"{100 * radio['unreached_share']:.2f} % of the movers were never reached.")
     return text
 
 
@@ -55,8 +64,29 @@ def secondary(verdict: str, run=None) -> str:
             + verdict[0].lower() + verdict[1:])
 
 
-def mission_table(mission: dict) -> Table:
-    """The sortie's numbers, first among the tables."""
+def _radio_rows(radio: dict) -> list:
+    """What the radio missed over the sorties (the ``mission.comms`` block)."""
+    return [
+        ["failures undetected (share)", _f(radio["undetected_share"]),
+         f"{radio['undetected']:,} failures; in {100 * radio['trials_with_undetected']:.1f} % "
+         f"of sorties"],
+        ["movers unreached (share)", _f(radio["unreached_share"]),
+         f"{radio['unreached']:,} of {radio['movers']:,} movers; in "
+         f"{100 * radio['trials_with_unreached']:.1f} % of sorties"],
+    ]
+
+
+def _radio_note(comms: dict) -> str:
+    return (f"{bound_statement(comms)} A failure is learnt {comms['detection_delay_s']:g} s "
+            f"after it happens by the UAVs linked to it, or never (undetected: a hole to the "
+            f"end); the news reaches movers over the links, and an unreached mover stays "
+            f"put. Coverage and QoC are judged on the truth; the hop latency does not enter "
+            f"them (transits instantaneous over radio links).")
+
+
+def mission_table(mission: dict, comms: dict | None = None) -> Table:
+    """The sortie's numbers, first among the tables; with ``comms`` (the summary's block)
+    and the sorties' own radio counts, what the radio missed."""
     loss, cov, qoc = mission["loss_time"], mission["coverage_mean"], mission["qoc_mean"]
     at_end = mission["survival"]
     rows = [
@@ -77,6 +107,9 @@ def mission_table(mission: dict) -> Table:
     if rec and rec["events"]:
         rows.append(["recovery time p50 / p95 (s)", f"{rec['p50']:.2f} / {rec['p95']:.2f}",
                      f"mean {rec['mean']:.2f}, max {rec['max']:.2f}, {rec['events']:,} events"])
+    radio = mission.get("comms") if comms else None
+    if radio:
+        rows += _radio_rows(radio)
     timed = mission.get("transits") == "timed"
     return Table(
         "table-mission", "The sortie (SPEC 8)", ["quantity", "value", "95 % interval / note"],
@@ -86,5 +119,5 @@ def mission_table(mission: dict) -> Table:
               "coverage. " + ("Movers fly (transit times): a leaf counts as covered once a "
                               "UAV planned over it has arrived; recovery time is an event's "
                               "latest arrival minus its time."
-                              if timed else "Transits are instantaneous (transitions: "
-                              "enabled: false).")))
+                              if timed else _radio_note(comms) if radio else
+                              "Transits are instantaneous (transitions: enabled: false).")))
