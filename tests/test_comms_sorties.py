@@ -24,6 +24,10 @@ def test_engine_radio_sorties_match_the_reference(uh_model, range_m):
     life = rng.integers(1, int(duration * 6), size=(8, n)).astype(np.float32)
     life[:, :5] = rng.integers(1, 60, size=(8, 5))
     life[:2, 60:85] = rng.integers(100, 110, size=(2, 25))
+    # Failures whose detection would come after the end (the last at the end itself), and
+    # one at t = 0.
+    life[2, 90:93] = [3598, 3599, 3600]
+    life[3, 95] = 0
     times = np.where(life <= duration, life, np.inf).astype(np.float32)
     comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
     got = jax.device_get(jax.jit(heard_sorties)(
@@ -100,7 +104,8 @@ def test_the_news_reaches_exactly_the_movers_a_flood_reaches():
         xyz[:, 1] = rng.uniform(0, 20, n)
         alive = rng.random(n) > 0.2
         detector = alive & (rng.random(n) < 0.1)
-        target = alive & (rng.random(n) < rng.choice([0.0, 0.1, 0.5]))
+        # Failed UAVs among the targets too: a mover may have failed unnoticed.
+        target = rng.random(n) < rng.choice([0.0, 0.1, 0.5])
         link = np.asarray(_links(jnp.asarray(xyz), jnp.float32(25.0)))
         want, frontier = detector.copy(), list(np.flatnonzero(detector))
         while frontier:
@@ -135,7 +140,7 @@ def test_the_report_of_radio_sorties_says_what_the_radio_missed(tmp_path):
     html = (out / "report.html").read_text()
     assert 'id="table-mission"' in html and 'id="table-comms"' not in html
     share = f"{100 * radio['undetected_share']:.1f} % of them went undetected"
-    assert "learnt over radio links of 70 m" in html and share in html
+    assert "learnt over radio links" in html and share in html
     rows = dict(re.findall(r"<td>(failures undetected \(share\)|movers unreached \(share\))"
                            r"</td>\s*<td[^>]*>([0-9.]+)</td>", html))
     assert float(rows["failures undetected (share)"]) == pytest.approx(

@@ -1,9 +1,10 @@
 """Sorties whose failures are learnt over radio links (SPEC 8 + 9), in the engine.
 
 A sortie's time points are its failure times and its detection times ``t_f + delay``
-(``delay = timeout_beats * heartbeat_s``), in order; a loop step takes the earliest pending
-one (a ``lax.while_loop`` over a batch of trials, at most ``2 n`` steps, a finished trial's
-steps masked out). At a point:
+(``delay = timeout_beats * heartbeat_s``), in order. A loop step over a batch of trials (a
+``lax.while_loop``, a finished trial's steps masked out) first passes each trial's failures
+that come before its next detection, then takes that detection; every trial has at most
+``2 n`` points. At a point:
 
 - every UAV whose failure time has come is gone **in truth** (coverage over time is judged
   on the truth, so a failure is a hole from ``t_f`` until its event covers it);
@@ -79,9 +80,8 @@ def node_positions(geometry: tuple, seat: jax.Array) -> jax.Array:
 def _links(xyz: jax.Array, range_m) -> jax.Array:
     """(n, n) whether two planned circle centres are within ``range_m`` of each other.
 
-    A coordinate at a time: summed over a trailing axis of 3, XLA:CPU reduces the (n, n, 3)
-    differences one pair at a time (124 against 17 us a sortie's step for UH); the sum is
-    the same, x + y first, then z."""
+    A coordinate at a time, ``dx*dx + dy*dy + dz*dz`` in the reference's order: summed over
+    a trailing axis of 3, XLA:CPU reduces the (n, n, 3) differences one pair at a time."""
     x, y, z = (xyz[:, k] for k in range(3))
     d2 = [(c[:, None] - c[None, :]) ** 2 for c in (x, y, z)]
     near = d2[0] + d2[1] + d2[2] <= range_m * range_m
@@ -90,11 +90,12 @@ def _links(xyz: jax.Array, range_m) -> jax.Array:
 
 def _reach(link: jax.Array, alive: jax.Array, detector: jax.Array,
            target: jax.Array) -> jax.Array:
-    """Which UAVs the news reaches from the ``detector``s over links between alive UAVs.
+    """Whether the news reaches each ``target`` from the ``detector``s over links between
+    alive UAVs (exact on the targets; of the others, some it reaches may be left out).
 
-    Only whether a mover (``target``) is reached matters, not in how many hops: the
-    frontier stops growing once every target is reached, most often one hop out, where a
-    flood of the whole component takes as many expansions as its diameter."""
+    Only whether a mover is reached matters, not in how many hops: the frontier stops
+    growing once every target is reached, most often one hop out, where a flood of the
+    whole component would take as many expansions as its diameter."""
     usable = link & alive[None, :]
 
     def expand(carry):
@@ -211,7 +212,8 @@ def _settle(tables: Tables, old, grids, new_grids, known, link, alive, detector,
     behind one) where it was; the movers and the unreached among them."""
     new = seats(new_grids, tables.n)
     mover = ran & ~known & (new != old)
-    unreached = mover & ~_reach(link, alive, detector, mover)
+    # A mover that has failed (undetected) is never reached: no reason to flood for it.
+    unreached = mover & ~_reach(link, alive, detector, mover & alive)
     final = jnp.where(_hold_back(old, new, mover, unreached), old, new)
     kept = [jnp.where(ran, g, h) for g, h in zip(_rebuild(tables, final), grids)]
     return kept, mover.sum(dtype=jnp.int32), unreached.sum(dtype=jnp.int32)
@@ -222,7 +224,7 @@ def _judge(tables: Tables, grids: list, gone):
     return _finish(tables, gone, remove_failed(tables, grids, gone), jnp.zeros(3, jnp.int32))
 
 
-def _passing(tables: Tables, grid, c: _Carry, now, truth) -> dict:
+def _truth_after(tables: Tables, grid, c: _Carry, now, truth) -> dict:
     """The fields a time point at ``now`` sets from the truth after it (a batch): the
     interval since the last point integrated, the grid times from ``now`` on sampled."""
     total = tables.total_weight
@@ -273,12 +275,12 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
         happened = c.happened | (times <= now[:, None])
         truth = jax.vmap(judge)(c.grids, happened)
         return _pick(go, c._replace(happened=happened, steps=c.steps + 1,
-                                    **_passing(tables, grid, c, now, truth)), c)
+                                    **_truth_after(tables, grid, c, now, truth)), c)
 
     def step(c: _Carry) -> _Carry:
         # Half of a sortie's time points are failures whose detection comes later: the batch
-        # passes them first, by themselves, so that each step builds the links for a
-        # detection in most of its sorties, not in half of them.
+        # passes them first, by themselves, so that the links and the rules below run where
+        # a detection is due in nearly every sortie of the batch.
         c = jax.lax.while_loop(lambda c: failing(c)[0].any(), failure, c)
         go = pending(c)
         now = jnp.minimum(jnp.where(c.happened, inf, times).min(axis=1),
@@ -304,11 +306,15 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
             moves=c.moves + jnp.where(ran[:, None], out.moves, 0),
             undetected=c.undetected + (now_detected & ~detected).sum(axis=1, dtype=i32),
             movers=c.movers + movers, unreached=c.unreached + unreached,
-            **_passing(tables, grid, c, now, truth))
+            **_truth_after(tables, grid, c, now, truth))
         return _pick(go, new, c)
 
     start = _fresh(tables, size, grid, duration)
     # At most two time points per UAV (its failure, its detection): the loop's fixed bound.
+    # It never cuts a trial short: a loop step takes one detection time of every trial, so a
+    # trial with D of them ends within D + 1 steps (the last passes failures detected past
+    # the end), and one that reaches 2 n points has n detections and no such failure: it
+    # ends at step n, when every other trial has ended too.
     end = jax.lax.while_loop(lambda c: pending(c).any() & (c.steps.max() < 2 * n), step, start)
     tail = (duration - end.t).astype(f32)
     return HeardSortie(

@@ -13,8 +13,8 @@ def _hours(seconds: float) -> str:
 
 
 def mission_verdict(mission: dict, comms: dict | None = None) -> str:
-    """The sortie's headline in a sentence; with ``comms`` (the summary's block: the range
-    and the paper's bound), what the radio missed in another."""
+    """The sortie's headline in a sentence; over radio links, what the radio missed in
+    another (with ``comms``, the summary's block, whether the range meets the bound)."""
     loss = mission["loss_time"]
     hours = mission["duration_s"] / 3600
     survived = 1 - loss["lost_fraction"]
@@ -32,12 +32,11 @@ def mission_verdict(mission: dict, comms: dict | None = None) -> str:
     else:
         text += " (transits instantaneous: a mover covers its new cell at once)."
     radio = mission.get("comms")
-    if radio and comms:
-        meets = "meets" if comms["meets_paper_bound"] else "does not meet"
-        text += (f" Failures were learnt over radio links of {comms['range_m']:g} m ({meets} "
-                 f"the paper's bound sqrt(2) r_L = {comms['paper_bound_m']:.1f} m): "
+    if radio:
+        text += (f" Failures were learnt over radio links: "
                  f"{100 * radio['undetected_share']:.1f} % of them went undetected and "
-                 f"{100 * radio['unreached_share']:.2f} % of the movers were never reached.")
+                 f"{100 * radio['unreached_share']:.2f} % of the movers were never reached."
+                 + (f" {bound_statement(comms)}" if comms else ""))
     return text
 
 
@@ -76,17 +75,23 @@ def _radio_rows(radio: dict) -> list:
     ]
 
 
-def _radio_note(comms: dict) -> str:
-    return (f"{bound_statement(comms)} A failure is learnt {comms['detection_delay_s']:g} s "
-            f"after it happens by the UAVs linked to it, or never (undetected: a hole to the "
-            f"end); the news reaches movers over the links, and an unreached mover stays "
-            f"put. Coverage and QoC are judged on the truth; the hop latency does not enter "
-            f"them (transits instantaneous over radio links).")
+def _radio_note(comms: dict | None) -> str:
+    """The table's note over radio links (SPEC 9); ``comms``: the summary's block."""
+    delay = f" {comms['detection_delay_s']:g} s after it happens" if comms else ""
+    return (f"A failure is an event at its detection time:{delay} by the UAVs linked to it, "
+            f"or never (undetected: the rules never learn of it, and its leaf stays a hole "
+            f"unless a later move covers it from above); the rules then run on the fleet as "
+            f"planned minus the failures detected so far, the news reaches movers over the "
+            f"links, and an unreached mover stays put. Loss time: the first event after "
+            f"which the plan, minus every failure whose detection time has come, lacks full "
+            f"coverage. Coverage and QoC are judged on the truth; the hop latency does not "
+            f"enter them (transits instantaneous over radio links)."
+            + (f" {bound_statement(comms)}" if comms else ""))
 
 
 def mission_table(mission: dict, comms: dict | None = None) -> Table:
-    """The sortie's numbers, first among the tables; with ``comms`` (the summary's block)
-    and the sorties' own radio counts, what the radio missed."""
+    """The sortie's numbers, first among the tables; over radio links (the block's own
+    ``comms``), what the radio missed, and the range (``comms``: the summary's block)."""
     loss, cov, qoc = mission["loss_time"], mission["coverage_mean"], mission["qoc_mean"]
     at_end = mission["survival"]
     rows = [
@@ -107,17 +112,16 @@ def mission_table(mission: dict, comms: dict | None = None) -> Table:
     if rec and rec["events"]:
         rows.append(["recovery time p50 / p95 (s)", f"{rec['p50']:.2f} / {rec['p95']:.2f}",
                      f"mean {rec['mean']:.2f}, max {rec['max']:.2f}, {rec['events']:,} events"])
-    radio = mission.get("comms") if comms else None
+    radio = mission.get("comms")
     if radio:
         rows += _radio_rows(radio)
     timed = mission.get("transits") == "timed"
+    plain = ("Each failure is an event at which the recovery rules run on the fleet as "
+             "planned then. Loss time: the first event after which the plan lacks full "
+             "coverage. " + ("Movers fly (transit times): a leaf counts as covered once a "
+                             "UAV planned over it has arrived; recovery time is an event's "
+                             "latest arrival minus its time." if timed else
+                             "Transits are instantaneous (transitions: enabled: false)."))
     return Table(
         "table-mission", "The sortie (SPEC 8)", ["quantity", "value", "95 % interval / note"],
-        rows,
-        note=("Each failure is an event at which the recovery rules run on the fleet as "
-              "planned then. Loss time: the first event after which the plan lacks full "
-              "coverage. " + ("Movers fly (transit times): a leaf counts as covered once a "
-                              "UAV planned over it has arrived; recovery time is an event's "
-                              "latest arrival minus its time."
-                              if timed else _radio_note(comms) if radio else
-                              "Transits are instantaneous (transitions: enabled: false).")))
+        rows, note=_radio_note(comms) if radio else plain)
