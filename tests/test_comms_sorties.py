@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mcres.config import Comms
-from mcres.engine.comms_sorties import heard_sorties, node_geometry
+from mcres.engine.comms_sorties import heard_sorties, radio_links
 from mcres.reference.comms import heard_sortie
 
 
@@ -30,9 +30,11 @@ def test_engine_radio_sorties_match_the_reference(uh_model, range_m):
     life[3, 95] = 0
     times = np.where(life <= duration, life, np.inf).astype(np.float32)
     comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
+    links = radio_links(packing, vehicle, tables, range_m)
+    assert bool(links.exact)  # UH's centres are whole metres: float32 distances decide
     got = jax.device_get(jax.jit(heard_sorties)(
-        tables, node_geometry(packing, vehicle, tables), jnp.float32(range_m), jnp.float32(3.0),
-        jnp.asarray(times), jnp.float32(duration), jnp.asarray(grid)))
+        tables, links, jnp.float32(range_m), jnp.float32(3.0), jnp.asarray(times),
+        jnp.float32(duration), jnp.asarray(grid)))
     total, top = tables.total_weight, tables.total_weight * 2 ** (packing.levels - 1)
     seen = {"undetected": 0, "unreached": 0, "lost": 0}
     for t in range(len(life)):
@@ -149,3 +151,38 @@ def test_the_report_of_radio_sorties_says_what_the_radio_missed(tmp_path):
         radio["unreached_share"], abs=5e-5)
     assert "The radio range 70 m does NOT meet" in html
     assert "(transitions: enabled: false)" not in html  # instantaneous over the radio anyway
+
+
+def test_links_off_float32s_grid_are_the_references():
+    """Centres off float32's grid (origin 0.2922 m) at a range that distances between them
+    equal (two leaf sides): float32 distances decide 50 links between seats otherwise than
+    the reference's float64 squares, and a sortie of these 8 with them, so the program
+    gathers the host's table instead, and every sortie is the reference's."""
+    range_m = 120.0
+    from conftest import SORTIES
+
+    from mcres.config import parse_config
+    from mcres.sim.model import Model
+
+    shifted = SORTIES.replace("area: {x: [0, 500, 500, 0], y: [0, 0, 400, 400]}",
+                              "area: {x: [0.2922, 500.2922, 500.2922, 0.2922],\n"
+                              "       y: [0.2922, 0.2922, 400.2922, 400.2922]}")
+    model = Model(parse_config(shifted))
+    packing, tables, vehicle = model.packing, model.tables, model.config.vehicle
+    n, duration = packing.n_leaves, 3600.0
+    links = radio_links(packing, vehicle, tables, range_m)
+    assert packing.leaf_side == 60.0 and not bool(links.exact)
+    life = np.random.default_rng(16).integers(1, int(duration * 3), size=(8, n))
+    life = life.astype(np.float32)
+    times = np.where(life <= duration, life, np.inf).astype(np.float32)
+    got = jax.device_get(jax.jit(heard_sorties)(
+        tables, links, jnp.float32(range_m), jnp.float32(3.0), jnp.asarray(times),
+        jnp.float32(duration), jnp.linspace(0.0, duration, 5, dtype=jnp.float32)))
+    comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
+    for t in range(len(life)):
+        want = heard_sortie(packing, vehicle, comms, life[t].tolist(), duration)
+        assert int(got.n_undetected[t]) == want.undetected
+        assert int(got.n_movers[t]) == want.movers and int(got.n_unreached[t]) == want.unreached
+        assert int(got.n_events[t]) == want.events and bool(got.lost[t]) == want.lost
+        assert 1 - float(got.coverage_s[t]) / duration == pytest.approx(want.coverage_mean,
+                                                                        abs=1e-5)

@@ -10,10 +10,11 @@ that come before its next detection, then takes that detection; every trial has 
   on the truth, so a failure is a hole from ``t_f`` until its event covers it);
 - the failures detected now (their detection time is now) are checked against the links of
   the planned state before the event: nodes are the UAVs still alive in truth, at their
-  planned circle centres (x, y and the level's altitude, :func:`node_positions`; the graph
-  changes as UAVs climb, so it is a dense ``(n, n)`` distance mask per event, not a static
-  table). A failure with no alive UAV linked to it is **undetected**: the rules never learn
-  of it and its leaf stays a hole;
+  planned circle centres (x, y and the level's altitude; the graph changes as UAVs climb,
+  so it is a dense ``(n, n)`` mask per event, from the seats: float32 distances where they
+  decide every link as the reference does, the host's float64 table of links between seats
+  where not, :func:`radio_links`). A failure with no alive UAV linked to it is
+  **undetected**: the rules never learn of it and its leaf stays a hole;
 - the rules run on the planned state minus every detected failure so far
   (:func:`mcres.engine.state.advance_batch`); the news spreads over the links from the
   detectors (frontier expansions, as :func:`mcres.engine.comms.relay`); a mover it never
@@ -44,18 +45,54 @@ from .state import advance_batch, remove_failed
 from .tables import Tables
 
 
-def node_geometry(packing, vehicle, tables: Tables) -> tuple:
-    """Host: per level, the circle centre (x, y, z) of every quadtree-major grid position."""
+class RadioLinks(NamedTuple):
+    """How a sortie program links two UAVs by their seats (:func:`radio_links`)."""
+
+    geometry: tuple  # per level: (P_l, 3) float32 circle centre of every grid position
+    table: jax.Array  # (S + 1, S + 1) bool: the links between seats (flat; S: no seat)
+    exact: jax.Array  # bool: distances from ``geometry`` in float32 decide every link as
+    #                   ``table`` does (then the program computes them; it gathers otherwise)
+
+
+def _centres(packing, vehicle, tables: Tables) -> list:
+    """Host: per level, the circle centre (x, y, z) of every quadtree-major grid position,
+    float64 as the reference computes them (zeros where no cell is)."""
     out = []
     for level in range(1, packing.levels + 1):
         ij = np.asarray(packing.cells[level - 1])
         cols = packing.grid_shape(level)[1]
         pos = np.asarray(tables.to_quad[level - 1])[ij[:, 1] * cols + ij[:, 0]]
-        xyz = np.zeros((tables.exists[level - 1].size, 3), np.float32)
+        xyz = np.zeros((tables.exists[level - 1].size, 3))
         xyz[pos, :2] = packing.centers(level)
         xyz[pos, 2] = altitude(vehicle, level)
-        out.append(jnp.asarray(xyz))
-    return tuple(out)
+        out.append(xyz)
+    return out
+
+
+def _squares(xyz: np.ndarray) -> np.ndarray:
+    d = [xyz[:, None, k] - xyz[None, :, k] for k in range(3)]
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+
+
+def radio_links(packing, vehicle, tables: Tables, range_m: float) -> RadioLinks:
+    """Host: the links between seats at ``range_m``, decided as the reference decides them
+    (squares in float64, ``dx*dx + dy*dy + dz*dz <= range*range``), and whether the
+    program's float32 distances decide every one the same way. They do not where centres
+    sit off float32's grid (an origin like 0.29 m) at a range a distance between centres
+    equals (a leaf side), nor within a few roundings of the range."""
+    centres = _centres(packing, vehicle, tables)
+    xyz = np.concatenate(centres)
+    there = np.concatenate([np.asarray(e).ravel() for e in tables.exists])
+    pairs = there[:, None] & there[None, :] & ~np.eye(len(xyz), dtype=bool)
+    square, r2 = _squares(xyz), range_m * range_m
+    linked = pairs & (square <= r2)
+    near = _squares(xyz.astype(np.float32)) <= np.float32(range_m) * np.float32(range_m)
+    close = np.abs(square - r2) <= 1e-6 * r2
+    table = np.zeros((len(xyz) + 1,) * 2, bool)
+    table[:-1, :-1] = linked
+    exact = not ((near != linked) | close)[pairs].any()
+    return RadioLinks(tuple(jnp.asarray(c.astype(np.float32)) for c in centres),
+                      jnp.asarray(table), jnp.bool_(exact))
 
 
 def seats(grids: list, n: int) -> jax.Array:
@@ -197,11 +234,26 @@ def _fresh(tables: Tables, size: int, grid: jax.Array, duration) -> _Carry:
         moves=jnp.zeros((size, 3), i32), undetected=count, movers=count, unreached=count)
 
 
-def _detect(geometry: tuple, range_m, n: int, grids: list, alive, now_detected):
+def _link(links: RadioLinks, range_m, seat: jax.Array) -> jax.Array:
+    """One trial's (n, n) links from its seats: float32 distances where they decide every
+    link as the reference does (``links.exact``, the same for every trial: a branch taken,
+    not both), else the host's table, gathered."""
+    def by_table(seat):
+        offset = np.cumsum([0] + [g.shape[0] for g in links.geometry])
+        level, pos = seat >> 24, seat & ((1 << 24) - 1)
+        start = jnp.asarray(offset[:-1], jnp.int32)[jnp.clip(level - 1, 0, len(offset) - 2)]
+        flat = jnp.where(seat >= 0, start + pos, int(offset[-1]))
+        return links.table[flat[:, None], flat[None, :]]
+
+    return jax.lax.cond(links.exact, lambda seat: _links(node_positions(links.geometry, seat),
+                                                         range_m), by_table, seat)
+
+
+def _detect(links: RadioLinks, range_m, n: int, grids: list, alive, now_detected):
     """One trial at a time point: the seats, the links, the failures detected now (those an
     alive UAV is linked to) and their detectors."""
     seat = seats(grids, n)
-    link = _links(node_positions(geometry, seat), range_m)
+    link = _link(links, range_m, seat)
     detected = now_detected & (link & alive[None, :]).any(axis=1)
     detector = alive & (link & detected[None, :]).any(axis=1)
     return seat, link, detected, detector
@@ -245,7 +297,7 @@ def _pick(go, new: _Carry, c: _Carry) -> _Carry:
         lambda a, b: jnp.where(go.reshape(go.shape + (1,) * (a.ndim - 1)), a, b), new, c)
 
 
-def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Array,
+def heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, times: jax.Array,
                   duration, grid: jax.Array) -> HeardSortie:
     """A batch of sorties whose UAVs fail at ``times`` (B, n) (+inf: never), their failures
     learnt over radio links of ``range_m`` after ``delay`` seconds (module docstring)."""
@@ -288,7 +340,7 @@ def heard_sorties(tables: Tables, geometry: tuple, range_m, delay, times: jax.Ar
         happened = c.happened | (times <= now[:, None])
         now_detected = ~c.seen & (det == now[:, None]) & go[:, None]
         seen = c.seen | now_detected
-        seat, link, detected, detector = jax.vmap(partial(_detect, geometry, range_m, n))(
+        seat, link, detected, detector = jax.vmap(partial(_detect, links, range_m, n))(
             c.grids, ~happened, now_detected)
         known = c.known | detected
         ran = detected.any(axis=1)
@@ -332,7 +384,7 @@ RADIO_BATCH = 64
 
 
 @partial(jax.jit, static_argnames=("fail", "batch"))
-def run_heard_sorties(tables: Tables, geometry: tuple, range_m, delay, ftables, params: dict,
+def run_heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, ftables, params: dict,
                       key: jax.Array, index: jax.Array, duration, mtbf, grid: jax.Array, *,
                       fail, batch: int = RADIO_BATCH) -> HeardSortie:
     """:func:`mcres.engine.mission.run_sorties` over radio links: the same trials (the same
@@ -340,7 +392,7 @@ def run_heard_sorties(tables: Tables, geometry: tuple, range_m, delay, ftables, 
     _, times = trial_times(key, index, ftables, params, fail, duration, mtbf)
     size = index.shape[0]
     step = batch_step(size, batch)
-    out = jax.lax.map(lambda t: heard_sorties(tables, geometry, range_m, delay, t, duration, grid),
+    out = jax.lax.map(lambda t: heard_sorties(tables, links, range_m, delay, t, duration, grid),
                       times.reshape((size // step, step) + times.shape[1:]))
     return jax.tree.map(lambda x: x.reshape((size,) + x.shape[2:]), out)
 

@@ -32,7 +32,7 @@ from ..engine.comms import (
     neighbour_table,
     run_heard,
 )
-from ..engine.comms_sorties import node_geometry
+from ..engine.comms_sorties import radio_links
 from ..engine.failures import build_failure_tables, sampler
 from ..engine.rules import recover_batch
 from ..transits.classes import ClassTables, build_mover_tables
@@ -252,11 +252,11 @@ def _point(p: dict, bound: float, total_weight: int) -> dict:
 
 def sortie_links(model: Model, comms=None) -> tuple:
     """What :func:`mcres.engine.comms_sorties.run_heard_sorties` adds to a sortie program's
-    arguments (after ``tables``): the nodes' geometry, the radio range and the detection
+    arguments (after ``tables``): the links between seats, the radio range and the detection
     delay; ``comms``: a design point's own radio (default the model's)."""
     comms = model.config.comms if comms is None else comms
-    geometry = node_geometry(model.packing, model.config.vehicle, model.tables)
-    return geometry, jnp.float32(comms.range_m), jnp.float32(comms.detection_delay)
+    links = radio_links(model.packing, model.config.vehicle, model.tables, comms.range_m)
+    return links, jnp.float32(comms.range_m), jnp.float32(comms.detection_delay)
 
 
 def fold_sortie_radio(totals, rows: dict) -> None:
