@@ -77,9 +77,10 @@ def _radio_rows(radio: dict) -> list:
 
 def _radio_note(comms: dict | None) -> str:
     """The table's note over radio links (SPEC 9); ``comms``: the summary's block."""
-    delay = f" {comms['detection_delay_s']:g} s after it happens" if comms else ""
-    return (f"A failure is an event at its detection time:{delay} by the UAVs linked to it, "
-            f"or never (undetected: the rules never learn of it, and its leaf stays a hole "
+    delay = f", {comms['detection_delay_s']:g} s after it happens," if comms else ""
+    return (f"A failure is an event at its detection time{delay} when UAVs linked to it miss "
+            f"its heartbeats, or never (undetected: the rules never learn of it, and its leaf "
+            f"stays a hole "
             f"unless a later move covers it from above); the rules then run on the fleet as "
             f"planned minus the failures detected so far, the news reaches movers over the "
             f"links, and an unreached mover stays put. Loss time: the first event after "
