@@ -291,6 +291,12 @@ def _truth_after(tables: Tables, grid, c: _Carry, now, truth) -> dict:
         qual_at=jnp.where(later, truth.quality_weight[:, None], c.qual_at))
 
 
+def _upcoming(c: _Carry, times, det):
+    """Each trial's next failure time and next detection time (inf: none left)."""
+    inf = jnp.float32(jnp.inf)
+    return jnp.where(c.happened, inf, times).min(axis=1), jnp.where(c.seen, inf, det).min(axis=1)
+
+
 def _pick(go, new: _Carry, c: _Carry) -> _Carry:
     """``new`` for the trials that ``go``, ``c`` for the rest."""
     return jax.tree.map(
@@ -311,14 +317,15 @@ def heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, times: jax.
 
     judge = partial(_judge, tables)
 
+    upcoming = partial(_upcoming, times=times, det=det)
+
     def pending(c: _Carry) -> jax.Array:
-        return (jnp.where(c.happened, inf, times) < inf).any(axis=1) | \
-            (jnp.where(c.seen, inf, det) < inf).any(axis=1)
+        return jnp.minimum(*upcoming(c)) < inf
 
     def failing(c: _Carry):
         """Trials whose next time point is a failure before any detection, and its time."""
-        now = jnp.where(c.happened, inf, times).min(axis=1)
-        return now < jnp.where(c.seen, inf, det).min(axis=1), now
+        failure_at, detection_at = upcoming(c)
+        return failure_at < detection_at, failure_at
 
     def failure(c: _Carry) -> _Carry:
         """A time point without a detection: the failure is a hole in truth, no rule runs
@@ -335,8 +342,7 @@ def heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, times: jax.
         # a detection is due in nearly every sortie of the batch.
         c = jax.lax.while_loop(lambda c: failing(c)[0].any(), failure, c)
         go = pending(c)
-        now = jnp.minimum(jnp.where(c.happened, inf, times).min(axis=1),
-                          jnp.where(c.seen, inf, det).min(axis=1))
+        now = jnp.minimum(*upcoming(c))
         happened = c.happened | (times <= now[:, None])
         now_detected = ~c.seen & (det == now[:, None]) & go[:, None]
         seen = c.seen | now_detected
