@@ -110,6 +110,7 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
         # such a run asks for); the plain batch at t = 0 follows
         from .mission import (
             BATCH_FIGURES,
+            BATCH_TABLES,
             batch_fails_nobody,
             mission_table,
             mission_verdict,
@@ -124,10 +125,8 @@ def _contents(full, prepared: Prepared | None = None) -> tuple:
             # Without failures at t = 0 the plain run's figures and the example's moves show
             # a fleet nobody touched: the sorties are the whole result.
             specs = [spec for spec in specs if spec.id not in BATCH_FIGURES]
-            back = [table for table in back
-                    if table.id not in ("table-scenario", "table-flights")]
-            # The radio's t = 0 table too: the sortie's table says what the radio missed.
-            front = [table for table in front if table.id != "table-comms"]
+            front, back = ([table for table in tables if table.id not in BATCH_TABLES]
+                           for tables in (front, back))
         summary = mission_verdict(mission, comms) + " " + secondary(summary, full)
     return run, summary, front, headline, back, specs
 

@@ -45,6 +45,9 @@ def mission_verdict(mission: dict, comms: dict | None = None) -> str:
 BATCH_FIGURES = ("fig-scenario", "fig-transitions", "fig-transition-detail", "fig-resilience",
                  "fig-levels", "fig-qoc", "fig-recovery-time", "fig-criticality",
                  "fig-convergence", "fig-comms-range", "fig-design")
+#: The plain run's tables that go with them: the example's moves and flights, and the radio
+#: at t = 0 (the sortie's table says what the radio missed over the sorties).
+BATCH_TABLES = ("table-scenario", "table-flights", "table-comms")
 
 
 def batch_fails_nobody(run) -> bool:
