@@ -137,18 +137,26 @@ class MissionTotals:
             self.recovery_hist += np.bincount(bins, minlength=RECOVERY_BINS + 1)
 
 
-def failure_times(model: Model, trials, seed: int | None = None) -> np.ndarray:
+def failure_inputs(model: Model) -> tuple:
+    """What a sortie's failure times are drawn from: the sampler of the config's
+    ``failures:`` batch, the packing's failure tables and the sampler's parameters."""
+    fail, params = sampler([model.config.failures], model.packing.n_leaves)
+    return fail, build_failure_tables(model.packing), params[0]
+
+
+def failure_times(model: Model, trials, seed: int | None = None,
+                  inputs: tuple | None = None) -> np.ndarray:
     """Each UAV's failure time (s; 0 for the t = 0 batch, +inf when it survives) in the
     sorties ``trials`` (indices) of ``model``'s config, drawn as the Monte Carlo draws them:
-    a host's view of a few sorties (the report's example, ``mcres scenario --sortie``)."""
+    a host's view of a few sorties (the report's example, ``mcres scenario --sortie``).
+    ``inputs``: :func:`failure_inputs`, if made already."""
     from ..engine.mission import trial_times
 
     config = model.config
     seed = config.run.seed if seed is None else seed
-    fail, params = sampler([config.failures], model.packing.n_leaves)
+    fail, ftables, params = failure_inputs(model) if inputs is None else inputs
     program = jax.jit(partial(trial_times, fail=fail))
-    _, times = program(jax.random.key(seed), jnp.asarray(trials, jnp.int32),
-                       build_failure_tables(model.packing), params[0],
+    _, times = program(jax.random.key(seed), jnp.asarray(trials, jnp.int32), ftables, params,
                        duration=jnp.float32(config.mission.duration_s),
                        mtbf=jnp.float32(config.mission.mtbf_s))
     return np.asarray(jax.device_get(times))

@@ -17,10 +17,9 @@ import jax
 import numpy as np
 
 from ... import reference
-from ...engine.failures import build_failure_tables, sampler
 from ...reference.mission import replay
 from ...sim.events import sortie_batches
-from ...sim.mission import failure_times
+from ...sim.mission import failure_inputs, failure_times
 from ...sim.model import Model
 from ...sim.scenario import Scenario
 from ...util.saved_arrays import saved_arrays
@@ -89,10 +88,12 @@ def _failure_times(model: Model, trials: int) -> np.ndarray:
     """Every UAV's failure time in sorties ``0..trials-1``, kept in the cache folder (a new
     jitted program otherwise)."""
     config = model.config
-    ftables = build_failure_tables(model.packing)
-    _, params = sampler([config.failures], model.packing.n_leaves)
-    arrays = [np.asarray(x) for x in jax.tree.leaves((ftables, params[0]))]
-    draw = lambda *_: {"times": failure_times(model, np.arange(trials))}  # noqa: E731
+    inputs = failure_inputs(model)
+    arrays = [np.asarray(x) for x in jax.tree.leaves(inputs[1:])]
+
+    def draw(*_) -> dict:
+        return {"times": failure_times(model, np.arange(trials), inputs=inputs)}
+
     return saved_arrays("example_sortie_times", draw, repr(config.failures),
                         model.packing.n_leaves, config.run.seed, config.mission.duration_s,
                         config.mission.mtbf_s, trials, *arrays)["times"]
