@@ -38,14 +38,20 @@ class CommsTables:
     neighbours: jax.Array  # (n, K) int32 ids linked to each UAV on the level-1 circles, -1 pad
 
 
+def squares(xyz: np.ndarray) -> np.ndarray:
+    """Host: ``(m, m)`` squared distances between points ``(m, 3)``, by the reference's
+    operations elementwise (``dx*dx + dy*dy + dz*dz``), in the points' dtype."""
+    d = [xyz[:, None, k] - xyz[None, :, k] for k in range(3)]
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+
+
 def neighbour_table(packing, vehicle, range_m: float, width: int | None = None) -> np.ndarray:
     """Host: ``(n, K)`` ids of the UAVs linked to each one on the fresh fleet's circles,
     ascending, padded with -1 to ``width`` columns (default: a power of two that fits)."""
     x, y = packing.centers(1).T
     z = np.full_like(x, vehicle.base_altitude)
-    # The reference's operations, elementwise: squares compared in float64.
-    dx, dy, dz = x[:, None] - x[None, :], y[:, None] - y[None, :], z[:, None] - z[None, :]
-    near = dx * dx + dy * dy + dz * dz <= range_m * range_m
+    # Squares compared in float64, as the reference compares them.
+    near = squares(np.column_stack([x, y, z])) <= range_m * range_m
     np.fill_diagonal(near, False)
     count = int(near.sum(axis=1).max(initial=0))
     width = power_of_two(max(count, 1)) if width is None else width

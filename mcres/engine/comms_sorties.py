@@ -39,6 +39,7 @@ import numpy as np
 from jax.sharding import Mesh
 
 from ..geometry.levels import altitude
+from .comms import squares
 from .mission import batch_step, split_trials, trial_times
 from .rules import _finish, _start
 from .state import advance_batch, remove_failed
@@ -69,11 +70,6 @@ def _centres(packing, vehicle, tables: Tables) -> list:
     return out
 
 
-def _squares(xyz: np.ndarray) -> np.ndarray:
-    d = [xyz[:, None, k] - xyz[None, :, k] for k in range(3)]
-    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-
-
 def radio_links(packing, vehicle, tables: Tables, range_m: float) -> RadioLinks:
     """Host: the links between seats at ``range_m``, decided as the reference decides them
     (squares in float64, ``dx*dx + dy*dy + dz*dz <= range*range``), and whether the
@@ -84,9 +80,9 @@ def radio_links(packing, vehicle, tables: Tables, range_m: float) -> RadioLinks:
     xyz = np.concatenate(centres)
     there = np.concatenate([np.asarray(e).ravel() for e in tables.exists])
     pairs = there[:, None] & there[None, :] & ~np.eye(len(xyz), dtype=bool)
-    square, r2 = _squares(xyz), range_m * range_m
+    square, r2 = squares(xyz), range_m * range_m
     linked = pairs & (square <= r2)
-    near = _squares(xyz.astype(np.float32)) <= np.float32(range_m) * np.float32(range_m)
+    near = squares(xyz.astype(np.float32)) <= np.float32(range_m) * np.float32(range_m)
     close = np.abs(square - r2) <= 1e-6 * r2
     table = np.zeros((len(xyz) + 1,) * 2, bool)
     table[:-1, :-1] = linked
