@@ -42,7 +42,7 @@ from ..geometry.levels import altitude
 from .comms import squares
 from .mission import batch_step, split_trials, trial_times
 from .rules import _finish, _start
-from .state import advance_batch, remove_failed
+from .state import advance_batch, masked_step, remove_failed
 from .tables import Tables
 
 
@@ -293,12 +293,6 @@ def _upcoming(c: _Carry, times, det):
     return jnp.where(c.happened, inf, times).min(axis=1), jnp.where(c.seen, inf, det).min(axis=1)
 
 
-def _pick(go, new: _Carry, c: _Carry) -> _Carry:
-    """``new`` for the trials that ``go``, ``c`` for the rest."""
-    return jax.tree.map(
-        lambda a, b: jnp.where(go.reshape(go.shape + (1,) * (a.ndim - 1)), a, b), new, c)
-
-
 def heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, times: jax.Array,
                   duration, grid: jax.Array) -> HeardSortie:
     """A batch of sorties whose UAVs fail at ``times`` (B, n) (+inf: never), their failures
@@ -329,8 +323,8 @@ def heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, times: jax.
         go, now = failing(c)
         happened = c.happened | (times <= now[:, None])
         truth = jax.vmap(judge)(c.grids, happened)
-        return _pick(go, c._replace(happened=happened, steps=c.steps + 1,
-                                    **_truth_after(tables, grid, c, now, truth)), c)
+        return masked_step(go, c._replace(happened=happened, steps=c.steps + 1,
+                                          **_truth_after(tables, grid, c, now, truth)), c)
 
     def step(c: _Carry) -> _Carry:
         # Half of a sortie's time points are failures whose detection comes later: the batch
@@ -361,7 +355,7 @@ def heard_sorties(tables: Tables, links: RadioLinks, range_m, delay, times: jax.
             undetected=c.undetected + (now_detected & ~detected).sum(axis=1, dtype=i32),
             movers=c.movers + movers, unreached=c.unreached + unreached,
             **_truth_after(tables, grid, c, now, truth))
-        return _pick(go, new, c)
+        return masked_step(go, new, c)
 
     start = _fresh(tables, size, grid, duration)
     # At most two time points per UAV (its failure, its detection): the loop's fixed bound.

@@ -33,7 +33,7 @@ from . import flight as fl
 from .failures import FailureTables, failure_phase_index
 from .mission_timed import timed_sorties
 from .rules import _start
-from .state import UPPER_SLOTS, advance_batch
+from .state import UPPER_SLOTS, advance_batch, masked_step
 from .tables import Tables
 
 #: Salt of the lifetimes' stream inside a trial's key (the t = 0 batch uses the key itself).
@@ -133,8 +133,7 @@ def sorties(tables: Tables, times: jax.Array, duration: jax.Array, grid: jax.Arr
         known = c.known | ((times == now[:, None]) & go[:, None])
         grids, out = advance_batch(tables, c.grids, known, upper, new=known & ~c.known)
         new = jax.vmap(record)(c._replace(known=known), now, grids, out)
-        pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        return jax.tree.map(pick, new, c)
+        return masked_step(go, new, c)
 
     def fresh(_):
         return _Carry(

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 
 from . import flight as fl
 from .rules import _start
-from .state import UPPER_SLOTS, advance_batch
+from .state import UPPER_SLOTS, advance_batch, masked_step
 from .tables import Tables
 
 
@@ -195,8 +195,7 @@ def timed_sorties(tables: Tables, ft: fl.FlightTables, times, duration, grid, ph
                                     delay, size, searches) for size in slots + (moved.shape[1],)])
         new = jax.vmap(_record)(closed._replace(known=known), now, grids, out, where, arrive,
                                 refs, missing, latest)
-        pick = lambda a, b: jnp.where(go.reshape((size,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        return jax.tree.map(pick, new, c)
+        return masked_step(go, new, c)
 
     def fresh(p):
         grids = _start(tables, jnp.zeros(n, bool))

@@ -87,6 +87,13 @@ def _remove_new(tables: Tables, occupant: list, new: jax.Array) -> list:
 UPPER_SLOTS = 32
 
 
+def masked_step(go: jax.Array, new, old):
+    """A batch's state after an event loop's step: ``new`` for the trials that ``go``,
+    ``old`` for the rest (pytrees with a leading trial axis on every leaf)."""
+    return jax.tree.map(
+        lambda a, b: jnp.where(go.reshape(go.shape + (1,) * (a.ndim - 1)), a, b), new, old)
+
+
 def advance_batch(tables: Tables, occupant: list, failed: jax.Array,
                   upper: int | None = None, new: jax.Array | None = None
                   ) -> tuple[list, Outcome]:
