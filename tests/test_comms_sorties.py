@@ -28,10 +28,20 @@ def test_engine_radio_sorties_match_the_reference(uh_model, range_m):
     # one at t = 0.
     life[2, 90:93] = [3598, 3599, 3600]
     life[3, 95] = 0
-    times = np.where(life <= duration, life, np.inf).astype(np.float32)
-    comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
     links = radio_links(packing, vehicle, tables, range_m)
     assert bool(links.exact)  # UH's centres are whole metres: float32 distances decide
+    seen = _held_to_the_reference(uh_model, links, range_m, life, duration, grid)
+    assert seen["unreached"] > 0 and seen["lost"] > 0
+    if range_m == 100.0:
+        assert seen["undetected"] > 0
+
+
+def _held_to_the_reference(model, links, range_m, life, duration, grid) -> dict:
+    """The engine's radio sorties of lifetimes ``life`` (one row a sortie) against the
+    reference's, sortie by sortie; the reference's undetected, unreached and lost totals."""
+    packing, tables, vehicle = model.packing, model.tables, model.config.vehicle
+    times = np.where(life <= duration, life, np.inf).astype(np.float32)
+    comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
     got = jax.device_get(jax.jit(heard_sorties)(
         tables, links, jnp.float32(range_m), jnp.float32(3.0), jnp.asarray(times),
         jnp.float32(duration), jnp.asarray(grid)))
@@ -56,9 +66,7 @@ def test_engine_radio_sorties_match_the_reference(uh_model, range_m):
         seen["undetected"] += want.undetected
         seen["unreached"] += want.unreached
         seen["lost"] += want.lost
-    assert seen["unreached"] > 0 and seen["lost"] > 0
-    if range_m == 100.0:
-        assert seen["undetected"] > 0
+    return seen
 
 
 def test_mission_runs_over_radio_links(uh_config):
@@ -173,16 +181,5 @@ def test_links_off_float32s_grid_are_the_references():
     links = radio_links(packing, vehicle, tables, range_m)
     assert packing.leaf_side == 60.0 and not bool(links.exact)
     life = np.random.default_rng(16).integers(1, int(duration * 3), size=(8, n))
-    life = life.astype(np.float32)
-    times = np.where(life <= duration, life, np.inf).astype(np.float32)
-    got = jax.device_get(jax.jit(heard_sorties)(
-        tables, links, jnp.float32(range_m), jnp.float32(3.0), jnp.asarray(times),
-        jnp.float32(duration), jnp.linspace(0.0, duration, 5, dtype=jnp.float32)))
-    comms = Comms(range_m=range_m, heartbeat_s=1, timeout_beats=3)
-    for t in range(len(life)):
-        want = heard_sortie(packing, vehicle, comms, life[t].tolist(), duration)
-        assert int(got.n_undetected[t]) == want.undetected
-        assert int(got.n_movers[t]) == want.movers and int(got.n_unreached[t]) == want.unreached
-        assert int(got.n_events[t]) == want.events and bool(got.lost[t]) == want.lost
-        assert 1 - float(got.coverage_s[t]) / duration == pytest.approx(want.coverage_mean,
-                                                                        abs=1e-5)
+    _held_to_the_reference(model, links, range_m, life.astype(np.float32), duration,
+                           np.linspace(0.0, duration, 5, dtype=np.float32))
